@@ -210,6 +210,7 @@ def write_closures_csv(path: Path, decisions: list) -> None:
             for d in decisions:
                 row = dataclasses.asdict(d)
                 row["accepted"] = int(bool(row["accepted"]))
+                row["heading_only"] = int(bool(row["heading_only"]))
                 writer.writerow([row[c] for c in CLOSURE_COLUMNS])
 
 

@@ -41,6 +41,18 @@ class GraphConfig:
     loop_gate_sigmas: float = 2.0  # ... or further than this x the relative position sigma
     loop_min_gate_m: float = 0.5  # (never below this gate)
     loop_max_separation_m: float = 1.0  # a closure joins the same place: nodes <= this apart
+    # correlative search (graph/correlative.py) before ICP: +- window (0 = off), +- yaw, grid;
+    # a closure is rejected when a place >= loop_max_separation_m away scores more than
+    # loop_max_ambiguity x the best (aliased aisles one rack pitch apart)
+    loop_search_window_m: float = 4.5
+    loop_search_yaw_deg: float = 15.0
+    loop_search_resolution_m: float = 0.2
+    loop_max_ambiguity: float = 0.9
+    # heading constraints: a good registration whose *place* is rejected (ambiguous, outside the
+    # gate) still measures the relative heading -- aliased aisles are parallel. It enters as a
+    # yaw-only factor with this sigma (0 = off). seq2 fusion MAE_L 1.25 -> 0.12 m (58 factors,
+    # yaw error vs ground truth median 1.0 deg, p90 3.4 deg: the robust kernel takes the tail)
+    heading_sigma_rad: float = 0.03
     isam2_relinearize_threshold: float = 0.01
     isam2_relinearize_skip: int = 1
     isam2_extra_updates: int = 1  # extra iSAM2 update() calls after an accepted closure
@@ -78,7 +90,15 @@ class GraphConfig:
             lm_max_iterations=self.lm_max_iterations,
             map_voxel_m=self.map_voxel_m,
             map_outlier_std_ratio=self.map_outlier_std_ratio,
+            loop_search_resolution_m=self.loop_search_resolution_m,
         )
+        for name in ("loop_search_window_m", "loop_search_yaw_deg", "heading_sigma_rad"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"graph.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 < self.loop_max_ambiguity <= 1.0:
+            raise ConfigError(
+                f"graph.loop_max_ambiguity must be in (0, 1], got {self.loop_max_ambiguity}"
+            )
         for name in ("icp_min_inliers", "submap_radius_nodes", "map_outlier_neighbours"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"graph.{name} must be >= 0, got {getattr(self, name)}")

@@ -49,6 +49,9 @@ CLOSURE_COLUMNS = (
     "dx_m",
     "dy_m",
     "dyaw_rad",
+    "correction_m",
+    "ambiguity",
+    "heading_only",
 )
 METHOD_NAMES = {
     "fusion": "DVS-Radar",
@@ -152,6 +155,9 @@ def _closure_from_row(row: dict) -> ClosureDecision:
         dx_m=num("dx_m"),
         dy_m=num("dy_m"),
         dyaw_rad=num("dyaw_rad"),
+        correction_m=num("correction_m"),
+        ambiguity=num("ambiguity"),
+        heading_only=str(row.get("heading_only", "0")).strip().lower() in ("1", "true"),
     )
 
 

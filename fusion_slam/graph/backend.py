@@ -65,6 +65,9 @@ class ClosureDecision:
     dx_m: float = float("nan")
     dy_m: float = float("nan")
     dyaw_rad: float = float("nan")
+    correction_m: float = float("nan")  # how far verification moved the query from its estimate
+    ambiguity: float = float("nan")  # second-best / best place score of the correlative search
+    heading_only: bool = False  # not a closure, but entered the graph as a yaw-only factor
 
 
 class Backend(Protocol):

@@ -1,15 +1,22 @@
-"""Geometric verification of loop-closure proposals: ICP between local radar submaps.
+"""Geometric verification of loop-closure proposals: registration of local radar submaps.
 
 A proposal "node ``query`` looks like node ``match``" is checked by registering the query's local
 submap (its radar points and those of its +- ``submap_radius_nodes`` neighbours, moved into the
-query's frame with the current pose estimate) onto the match's submap, with Open3D point-to-point
-ICP on the z = 0 plane, seeded by the current relative estimate. Accepted only with enough
+query's frame with the current pose estimate) onto the match's submap: a correlative search
+(``fusion_slam.graph.correlative``) around the current relative estimate finds the best pose and
+the best pose a place away (the ambiguity: aliased aisles), then Open3D point-to-point ICP on the
+z = 0 plane refines it (without the search: ICP from the estimate, a coarse then a fine pass).
+Accepted only when the place is unambiguous (``max_ambiguity``), with enough
 inliers, a high enough fitness (inliers / source points), a small inlier RMSE, and a correction
 to the seed within a gate (``max_correction_m``, narrowed by the caller to what the current
 pose uncertainty allows), and registered poses no further apart than ``max_separation_m`` (a
 loop closure joins two visits of the *same place*: overlapping radar submaps of nodes metres
 apart are consistent but are not a revisit). The measured relative pose (the query's pose in
 the match's frame) comes from the registration, projected onto SE(2).
+
+A good registration whose place is rejected (ambiguous, outside the gate, too far apart) is
+still a measurement of the *relative heading* -- the places it confuses are parallel aisles -- and
+is returned ``heading_only`` for a yaw-only factor (``GraphConfig.heading_sigma_rad``).
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fusion_slam.config.graph import GraphConfig
+from fusion_slam.graph.correlative import CorrelativeError, correlative_search
 from fusion_slam.types import wrap_angle
 
 log = logging.getLogger(__name__)
@@ -39,6 +47,8 @@ class VerificationResult:
     n_inliers: int = 0
     correction_m: float = float("nan")
     correction_rad: float = float("nan")
+    ambiguity: float = float("nan")  # correlative search: second-best / best place score
+    heading_only: bool = False  # rejected as a place, but the relative heading is reliable
 
 
 def pose_matrix(pose_xyyaw: np.ndarray) -> np.ndarray:
@@ -96,6 +106,11 @@ class IcpLoopVerifier:
         coarse_factor: float = 4.0,
         voxel_m: float = 0.0,
         max_separation_m: float = 1.0,
+        search_window_m: float = 0.0,
+        search_yaw_deg: float = 30.0,
+        search_resolution_m: float = 0.2,
+        max_ambiguity: float = 1.0,
+        heading_only: bool = False,
     ):
         self.max_distance_m = max_distance_m
         self.min_fitness = min_fitness
@@ -108,6 +123,11 @@ class IcpLoopVerifier:
         self.coarse_factor = coarse_factor
         self.voxel_m = voxel_m
         self.max_separation_m = max_separation_m
+        self.search_window_m = search_window_m
+        self.search_yaw_rad = np.deg2rad(search_yaw_deg)
+        self.search_resolution_m = search_resolution_m
+        self.max_ambiguity = max_ambiguity
+        self.heading_only = heading_only
 
     @classmethod
     def from_config(cls, config: GraphConfig) -> IcpLoopVerifier:
@@ -124,6 +144,11 @@ class IcpLoopVerifier:
             coarse_factor=config.icp_coarse_factor,
             voxel_m=config.icp_voxel_m,
             max_separation_m=config.loop_max_separation_m,
+            search_window_m=config.loop_search_window_m,
+            search_yaw_deg=config.loop_search_yaw_deg,
+            search_resolution_m=config.loop_search_resolution_m,
+            max_ambiguity=config.loop_max_ambiguity,
+            heading_only=config.heading_sigma_rad > 0,
         )
 
     def verify(
@@ -153,9 +178,12 @@ class IcpLoopVerifier:
         seed: np.ndarray,
         correction_gate_m: float | None = None,
     ) -> VerificationResult:
-        """ICP of source points (query frame) onto target points (match frame) from ``seed``
-        (query pose in the match frame); coarse pass at ``coarse_factor`` x the distance, then
-        fine."""
+        """Register source points (query frame) onto target points (match frame) from ``seed``
+        (query pose in the match frame): correlative search when ``search_window_m`` > 0 (else a
+        coarse ICP pass at ``coarse_factor`` x the distance), then fine ICP. A registration that
+        is good but whose *place* is ambiguous or outside the gate is returned ``heading_only``
+        (when ``heading_only`` is on): its rotation is still a measurement of the relative
+        heading, since the places it confuses are parallel."""
         import open3d as o3d
 
         reg = o3d.pipelines.registration
@@ -163,10 +191,28 @@ class IcpLoopVerifier:
         estimation = reg.TransformationEstimationPointToPoint()
         criteria = reg.ICPConvergenceCriteria(max_iteration=self.max_iterations)
         init = pose_matrix(seed)
-        coarse = min(self.coarse_factor * self.max_distance_m, max(self.max_correction_m, 1e-3))
-        if coarse > self.max_distance_m:
-            init = reg.registration_icp(src, dst, coarse, init, estimation, criteria).transformation
-            init = pose_matrix(matrix_pose(np.asarray(init)))
+        ambiguity = float("nan")
+        if self.search_window_m > 0:
+            try:
+                found = correlative_search(
+                    src_xy,
+                    dst_xy,
+                    seed,
+                    window_m=self.search_window_m,
+                    yaw_window_rad=self.search_yaw_rad,
+                    resolution_m=self.search_resolution_m,
+                    sigma_m=self.search_resolution_m,
+                    separation_m=self.max_separation_m,
+                )
+            except CorrelativeError as exc:
+                return VerificationResult(False, f"no overlap: {exc}", seed)
+            ambiguity = found.ambiguity
+            init = pose_matrix(found.best_xyyaw)
+        else:
+            coarse = min(self.coarse_factor * self.max_distance_m, max(self.max_correction_m, 1e-3))
+            if coarse > self.max_distance_m:
+                init = reg.registration_icp(src, dst, coarse, init, estimation, criteria)
+                init = pose_matrix(matrix_pose(np.asarray(init.transformation)))
         res = reg.registration_icp(src, dst, self.max_distance_m, init, estimation, criteria)
         rel = matrix_pose(np.asarray(res.transformation))
         corr = relative_pose(seed, rel)
@@ -181,21 +227,32 @@ class IcpLoopVerifier:
             n_inliers=n_inl,
             correction_m=float(np.hypot(corr[0], corr[1])),
             correction_rad=float(abs(corr[2])),
+            ambiguity=ambiguity,
         )
         if n_inl < self.min_inliers:
-            reason = f"inliers {n_inl} < {self.min_inliers}"
-        elif res.fitness < self.min_fitness:
-            reason = f"fitness {res.fitness:.2f} < {self.min_fitness}"
-        elif res.inlier_rmse > self.max_rmse_m:
-            reason = f"rmse {res.inlier_rmse:.3f} m > {self.max_rmse_m}"
+            return VerificationResult(False, f"inliers {n_inl} < {self.min_inliers}", **out)
+        if res.fitness < self.min_fitness:
+            return VerificationResult(
+                False, f"fitness {res.fitness:.2f} < {self.min_fitness}", **out
+            )
+        if res.inlier_rmse > self.max_rmse_m:
+            return VerificationResult(
+                False, f"rmse {res.inlier_rmse:.3f} m > {self.max_rmse_m}", **out
+            )
+        if out["correction_rad"] > self.max_correction_rad:
+            deg = np.rad2deg(out["correction_rad"])
+            return VerificationResult(False, f"correction {deg:.1f} deg too large", **out)
+        if ambiguity > self.max_ambiguity:  # False for NaN (no search)
+            reason = f"ambiguous place: {ambiguity:.2f}"
         elif out["correction_m"] > gate_m:
             reason = f"correction {out['correction_m']:.2f} m > gate {gate_m:.2f} m"
-        elif out["correction_rad"] > self.max_correction_rad:
-            reason = f"correction {np.rad2deg(out['correction_rad']):.1f} deg too large"
         elif np.hypot(rel[0], rel[1]) > self.max_separation_m:
             reason = f"not the same place: {np.hypot(rel[0], rel[1]):.2f} m apart"
         else:
-            return VerificationResult(True, "icp ok", **out)
+            ok = "icp ok" if np.isnan(ambiguity) else f"icp ok, ambiguity {ambiguity:.2f}"
+            return VerificationResult(True, ok, **out)
+        if self.heading_only:
+            return VerificationResult(False, f"heading only ({reason})", heading_only=True, **out)
         return VerificationResult(False, reason, **out)
 
 

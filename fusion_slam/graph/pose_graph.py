@@ -8,7 +8,9 @@ world frame is the first node's frame). Updates are incremental (iSAM2: ``update
 ``calculateEstimate``); :meth:`GtsamBackend.finish` runs a batch Levenberg-Marquardt pass.
 
 Every loop-closure proposal is verified geometrically (:class:`IcpLoopVerifier`) and logged with
-its verdict; accepted ones enter with a robust noise model (DCS by default; measured on M3500 with
+its verdict. A proposal rejected as a place but registered well enters as a yaw-only factor
+(``heading_only`` in the log: parallel aisles fix the relative heading, which is what gyro drift
+destroys). Accepted closures and heading factors enter with a robust noise model (DCS by default; measured on M3500 with
 100 random false closures, plain L2, Huber and Cauchy ended 15-39 m off, DCS, Geman-McClure and
 GNC-TLS stayed at the clean 1.18 m).
 """
@@ -30,6 +32,8 @@ from fusion_slam.io.g2o import EDGE_DTYPE, PoseGraph2D
 from fusion_slam.types import wrap_angle
 
 log = logging.getLogger(__name__)
+
+_FREE_SIGMA_M = 1e3  # position sigma of a yaw-only factor: the position is not constrained
 
 
 def X(i: int) -> int:  # noqa: N802 (GTSAM's key-helper habit)
@@ -93,6 +97,13 @@ class GtsamBackend:
         self._loop_sigmas = np.array([c.loop_sigma_xy_m, c.loop_sigma_xy_m, c.loop_sigma_yaw_rad])
         self._loop_gaussian = gtsam.noiseModel.Diagonal.Sigmas(self._loop_sigmas)
         self._loop_noise = robust_noise(c.robust_kernel, c.robust_kernel_param, self._loop_gaussian)
+        self._heading_sigmas = np.array([_FREE_SIGMA_M, _FREE_SIGMA_M, c.heading_sigma_rad])
+        self._heading_noise = robust_noise(
+            c.robust_kernel,
+            c.robust_kernel_param,
+            gtsam.noiseModel.Diagonal.Sigmas(self._heading_sigmas),
+        )
+        self.n_heading_factors = 0
         self._node_angle_rad = math.radians(c.node_angle_deg)
         self._isam = self._new_isam()
         self._factors = gtsam.NonlinearFactorGraph()  # every factor, for the batch pass
@@ -169,6 +180,7 @@ class GtsamBackend:
         robust loop factors and update iSAM2 once."""
         factors = gtsam.NonlinearFactorGraph()
         closed_now: set[int] = set()
+        heading_now: set[int] = set()
         for p in proposals:
             q, m = self._check_pair(p.query, p.match)
             if (q, m) in self._closed:
@@ -181,11 +193,15 @@ class GtsamBackend:
                 continue
             gate_m = self._correction_gate_m(q, m)
             res = self.verifier.verify(q, m, self._estimate, self._points, gate_m)
-            self._decide(p, res)
+            use_heading = res.heading_only and q not in heading_now and q not in closed_now
+            self._decide(p, res, heading_used=use_heading)
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
             if res.accepted:
                 self._add_loop_factor(factors, q, m, res.relative_xyyaw)
                 closed_now.add(q)
+            elif use_heading:
+                self._add_heading_factor(factors, q, m, float(res.relative_xyyaw[2]))
+                heading_now.add(q)
         if factors.size():
             self._update(factors, gtsam.Values(), extra=self.config.isam2_extra_updates)
 
@@ -289,7 +305,7 @@ class GtsamBackend:
             raise GraphError(f"loop closure joins node {q} to itself")
         return q, m
 
-    def _decide(self, p: Proposal, res: VerificationResult) -> None:
+    def _decide(self, p: Proposal, res: VerificationResult, heading_used: bool = False) -> None:
         rel = res.relative_xyyaw
         self._log.append(
             ClosureDecision(
@@ -305,6 +321,9 @@ class GtsamBackend:
                 dx_m=float(rel[0]),
                 dy_m=float(rel[1]),
                 dyaw_rad=float(rel[2]),
+                correction_m=res.correction_m,
+                ambiguity=res.ambiguity,
+                heading_only=bool(res.heading_only and heading_used),
             )
         )
 
@@ -316,6 +335,19 @@ class GtsamBackend:
         self._edges.append((m, q, *rel, np.diag(1.0 / self._loop_sigmas**2)))
         self._loop_factor_index.append(self._factors.size() + factors.size() - 1)
         self._loop_measurements.append((q, m, np.array(rel, dtype=np.float64)))
+
+    def _add_heading_factor(
+        self, factors: gtsam.NonlinearFactorGraph, q: int, m: int, dyaw_rad: float
+    ) -> None:
+        """Yaw-only constraint: the query's heading is ``dyaw_rad`` from the match's (a Pose2
+        between factor whose position sigmas are so large that only the rotation counts)."""
+        factors.add(
+            gtsam.BetweenFactorPose2(
+                X(m), X(q), gtsam.Pose2(0.0, 0.0, dyaw_rad), self._heading_noise
+            )
+        )
+        self._edges.append((m, q, 0.0, 0.0, dyaw_rad, np.diag(1.0 / self._heading_sigmas**2)))
+        self.n_heading_factors += 1
 
     def _update(self, factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, extra: int = 0):
         started = time.perf_counter()

@@ -1,0 +1,139 @@
+"""Correlative scan matching of two planar radar submaps (Olson 2009, "Real-time correlative scan
+matching"): an exhaustive search over a window of rotations and translations, used to seed ICP
+and to detect *aliased* matches before a loop closure is accepted.
+
+The target points become a likelihood field on a grid (``resolution_m``): exp(-d^2 / 2 sigma^2)
+of the distance d to the nearest target point (``scipy.ndimage.distance_transform_edt``). For each
+rotation on the grid, the rotated source points are rasterised and cross-correlated with the
+field by FFT (``scipy.signal.fftconvolve``): the score of a hypothesis is the mean field value at
+the moved source points (1 = every point on a target point, 0 = none near). Hypotheses are
+(x, y, yaw): the source frame's pose in the target frame, as ``relative_pose`` returns.
+
+Ambiguity: besides the best hypothesis, the search reports the best one whose translation is at
+least ``separation_m`` away from it (any rotation). In a warehouse the next aisle (one rack pitch
+over) or a shift along a featureless aisle fits almost as well as the truth; a second peak close
+to the first in score means geometry cannot tell the places apart.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage, signal
+
+from fusion_slam import FusionSlamError
+
+
+class CorrelativeError(FusionSlamError):
+    """Bad correlative-search settings or input."""
+
+
+@dataclass(frozen=True)
+class CorrelativeResult:
+    """Best hypothesis ``best_xyyaw`` with ``best_score``; ``second_xyyaw`` / ``second_score``:
+    the best hypothesis at least the separation away in translation (score 0 when the window
+    holds none). ``ambiguity`` = second / best score (0 .. 1; 1 = two equally good places)."""
+
+    best_xyyaw: np.ndarray
+    best_score: float
+    second_xyyaw: np.ndarray
+    second_score: float
+
+    @property
+    def ambiguity(self) -> float:
+        return self.second_score / self.best_score if self.best_score > 0 else 1.0
+
+
+def likelihood_field(
+    points_xy: np.ndarray, origin_xy: np.ndarray, shape: tuple[int, int], resolution_m: float,
+    sigma_m: float,
+) -> np.ndarray:  # fmt: skip
+    """(rows = x cells, cols = y cells) field exp(-d^2 / 2 sigma^2) of the distance d (m) from
+    each cell centre to the nearest of ``points_xy`` (cell (0, 0) starts at ``origin_xy``)."""
+    occupied = np.ones(shape, dtype=bool)
+    idx = np.floor((points_xy - origin_xy) / resolution_m).astype(np.int64)
+    inside = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
+    occupied[idx[inside, 0], idx[inside, 1]] = False
+    d_m = ndimage.distance_transform_edt(occupied) * resolution_m
+    return np.exp(-0.5 * (d_m / sigma_m) ** 2)
+
+
+def _rotate(points_xy: np.ndarray, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return points_xy @ np.array([[c, s], [-s, c]])
+
+
+def correlative_search(
+    src_xy: np.ndarray,
+    dst_xy: np.ndarray,
+    seed_xyyaw: np.ndarray,
+    window_m: float = 4.5,
+    yaw_window_rad: float = math.radians(30.0),
+    yaw_step_rad: float = math.radians(2.0),
+    resolution_m: float = 0.2,
+    sigma_m: float = 0.2,
+    separation_m: float = 1.0,
+) -> CorrelativeResult:
+    """Exhaustive search for the pose of the source points ``src_xy`` (k, 2) in the frame of
+    ``dst_xy`` (m, 2) within ``window_m`` (m, per axis) and ``yaw_window_rad`` of ``seed_xyyaw``."""
+    src_xy = np.asarray(src_xy, dtype=np.float64).reshape(-1, 2)
+    dst_xy = np.asarray(dst_xy, dtype=np.float64).reshape(-1, 2)
+    seed = np.asarray(seed_xyyaw, dtype=np.float64).reshape(3)
+    if min(window_m, resolution_m, sigma_m, yaw_step_rad) <= 0 or yaw_window_rad < 0:
+        raise CorrelativeError("correlative search windows, steps and sigma must be > 0")
+    if src_xy.shape[0] == 0 or dst_xy.shape[0] == 0:
+        raise CorrelativeError("correlative search needs points in both submaps")
+    if not (
+        np.all(np.isfinite(src_xy)) and np.all(np.isfinite(dst_xy)) and np.all(np.isfinite(seed))
+    ):
+        raise CorrelativeError("correlative search input contains NaN")
+    # field over the target, padded so that a source point up to 3 sigma off still scores
+    pad = 3.0 * sigma_m
+    origin = dst_xy.min(axis=0) - pad
+    shape = tuple(np.ceil((dst_xy.max(axis=0) + pad - origin) / resolution_m).astype(int) + 1)
+    field = likelihood_field(dst_xy, origin, shape, resolution_m, sigma_m)
+    n_src = src_xy.shape[0]
+    n_half = int(math.floor(yaw_window_rad / yaw_step_rad))
+    yaws = seed[2] + yaw_step_rad * np.arange(-n_half, n_half + 1)
+    best_per_yaw = []  # (score map, translation grid) per yaw
+    for yaw in yaws:
+        moved = _rotate(src_xy, yaw)
+        s_origin = np.floor(moved.min(axis=0) / resolution_m) * resolution_m
+        cells = np.floor((moved - s_origin) / resolution_m).astype(np.int64)
+        s_shape = tuple(cells.max(axis=0) + 1)
+        raster = np.zeros(s_shape)
+        np.add.at(raster, (cells[:, 0], cells[:, 1]), 1.0)
+        corr = signal.fftconvolve(field, raster[::-1, ::-1], mode="full") / n_src
+        # corr[m] places raster cell u on field cell m - (s_shape - 1) + u: translation t =
+        # origin - s_origin + (m - s_shape + 1) * resolution (plus half-cell offsets, equal)
+        tx = origin[0] - s_origin[0] + (np.arange(corr.shape[0]) - s_shape[0] + 1) * resolution_m
+        ty = origin[1] - s_origin[1] + (np.arange(corr.shape[1]) - s_shape[1] + 1) * resolution_m
+        ix = np.flatnonzero(np.abs(tx - seed[0]) <= window_m)
+        iy = np.flatnonzero(np.abs(ty - seed[1]) <= window_m)
+        if ix.size == 0 or iy.size == 0:
+            continue
+        best_per_yaw.append((corr[np.ix_(ix, iy)], tx[ix], ty[iy], float(yaw)))
+    if not best_per_yaw:
+        raise CorrelativeError("the search window does not overlap the target submap")
+    # best overall
+    k_best = int(np.argmax([m[0].max() for m in best_per_yaw]))
+    scores, tx, ty, yaw = best_per_yaw[k_best]
+    i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
+    best = np.array([tx[i], ty[j], yaw])
+    best_score = float(scores[i, j])
+    # best hypothesis at least separation_m away in translation
+    second_score, second = 0.0, np.full(3, np.nan)
+    for scores, tx, ty, yaw in best_per_yaw:
+        far = np.hypot(tx[:, None] - best[0], ty[None, :] - best[1]) >= separation_m
+        if not far.any():
+            continue
+        masked = np.where(far, scores, -np.inf)
+        i, j = np.unravel_index(int(np.argmax(masked)), masked.shape)
+        if masked[i, j] > second_score:
+            second_score, second = float(masked[i, j]), np.array([tx[i], ty[j], yaw])
+    return CorrelativeResult(best, best_score, second, second_score)
+
+
+__all__ = ["CorrelativeError", "CorrelativeResult", "correlative_search", "likelihood_field"]

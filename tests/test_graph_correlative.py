@@ -1,0 +1,155 @@
+"""Correlative scan matching, place ambiguity on aliased aisles, and yaw-only heading factors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_graph_pose_graph import ODO_SIGMAS, in_first_frame, odometry, scan, truth_loop
+
+from fusion_slam.config import ConfigError, GraphConfig
+from fusion_slam.graph.backend import Keyframe, Proposal
+from fusion_slam.graph.correlative import CorrelativeError, correlative_search
+from fusion_slam.graph.loop_verify import IcpLoopVerifier, relative_pose
+from fusion_slam.graph.pose_graph import GtsamBackend
+from fusion_slam.types import wrap_angle
+
+
+def sample_segments(segments, spacing_m: float, rng: np.random.Generator, noise_m: float = 0.03):
+    """Noisy points every ``spacing_m`` along segments (x0, y0, x1, y1)."""
+    out = []
+    for x0, y0, x1, y1 in segments:
+        n = max(2, int(math.hypot(x1 - x0, y1 - y0) / spacing_m))
+        s = rng.uniform(0, 1, n)[:, None]
+        out.append(np.array([x0, y0]) + s * np.array([x1 - x0, y1 - y0]))
+    pts = np.concatenate(out)
+    return pts + rng.normal(0, noise_m, pts.shape)
+
+
+def in_frame(points_world: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """World points seen from ``pose`` (x, y, yaw): body-frame coordinates."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return (points_world - pose[:2]) @ np.array([[c, -s], [s, c]])
+
+
+ROOM = [
+    [0, 0, 12, 0], [12, 0, 12, 9], [12, 9, 0, 9], [0, 9, 0, 0],
+    [4, 3, 5, 3], [5, 3, 5, 5.5], [5, 5.5, 4, 5.5],  # box
+    [8, 6, 10, 6], [10, 6, 10, 7.5],  # L
+]  # fmt: skip
+PITCH_M = 3.5  # rack pitch: aisle centres 3.5 m apart, racks 1.0 m deep
+RACKS = [
+    [0, y, 14, y] for k in range(-3, 4) for y in (k * PITCH_M - 1.25, k * PITCH_M + 1.25)
+]  # fmt: skip
+
+
+def test_search_recovers_a_known_relative_pose():
+    rng = np.random.default_rng(0)
+    world = sample_segments(ROOM, 0.05, rng)
+    match_pose = np.array([6.0, 4.5, 0.3])
+    query_pose = np.array([6.9, 3.8, 0.3 + math.radians(9)])
+    dst = in_frame(world, match_pose)
+    src = in_frame(sample_segments(ROOM, 0.05, rng), query_pose)
+    truth = relative_pose(match_pose, query_pose)
+    res = correlative_search(src, dst, np.zeros(3), window_m=3.0, yaw_window_rad=math.radians(15))
+    assert np.hypot(*(res.best_xyyaw[:2] - truth[:2])) < 0.2
+    assert abs(wrap_angle(res.best_xyyaw[2] - truth[2])) < math.radians(1.5)
+    assert res.best_score > 0.6
+    assert res.ambiguity < 0.8  # a room with a box is one place
+
+
+def test_parallel_aisles_are_ambiguous_places():
+    rng = np.random.default_rng(1)
+    match_pose = np.array([7.0, 0.0, 0.0])
+    query_pose = np.array([7.2, PITCH_M, 0.05])  # the next aisle over
+    dst = in_frame(sample_segments(RACKS, 0.05, rng), match_pose)
+    src = in_frame(sample_segments(RACKS, 0.05, rng), query_pose)
+    src = src[np.hypot(*src.T) < 6.0]  # what a 6 m sensor sees from the aisle
+    res = correlative_search(src, dst, np.zeros(3), window_m=4.5, separation_m=1.0)
+    assert res.ambiguity > 0.9
+    # whichever aisle wins, the relative heading is right
+    assert abs(wrap_angle(res.best_xyyaw[2] - 0.05)) < math.radians(1.5)
+
+
+def test_search_rejects_bad_input():
+    pts = np.random.default_rng(0).uniform(0, 5, (50, 2))
+    with pytest.raises(CorrelativeError, match="points in both"):
+        correlative_search(np.zeros((0, 2)), pts, np.zeros(3))
+    bad = pts.copy()
+    bad[3, 0] = np.nan
+    with pytest.raises(CorrelativeError, match="NaN"):
+        correlative_search(bad, pts, np.zeros(3))
+    with pytest.raises(CorrelativeError, match="> 0"):
+        correlative_search(pts, pts, np.zeros(3), resolution_m=0.0)
+    with pytest.raises(CorrelativeError, match="does not overlap"):
+        correlative_search(pts, pts, np.array([50.0, 0.0, 0.0]), window_m=2.0)
+
+
+def test_verifier_turns_an_aliased_aisle_into_a_heading_measurement():
+    rng = np.random.default_rng(2)
+    match_pose = np.array([7.0, 0.0, 0.0])
+    query_pose = np.array([7.3, PITCH_M, math.radians(4)])
+    dst = in_frame(sample_segments(RACKS, 0.04, rng), match_pose)
+    src = in_frame(sample_segments(RACKS, 0.04, rng), query_pose)
+    src = src[np.hypot(*src.T) < 6.0]
+    seed = np.array([0.3, 0.2, 0.0])  # odometry believes it is the same aisle
+    on = IcpLoopVerifier.from_config(GraphConfig())
+    res = on.register(src, dst, seed, correction_gate_m=1.0)
+    assert not res.accepted and res.heading_only
+    assert res.reason.startswith("heading only (ambiguous place")
+    assert abs(wrap_angle(res.relative_xyyaw[2] - query_pose[2])) < math.radians(1.0)
+    off = IcpLoopVerifier.from_config(GraphConfig(heading_sigma_rad=0.0))
+    res_off = off.register(src, dst, seed, correction_gate_m=1.0)
+    assert not res_off.accepted and not res_off.heading_only
+
+
+def test_heading_factors_remove_gyro_drift():
+    """Revisits whose place the gate rejects still fix the heading: the drifted double loop's
+    yaw error drops and the heading factors are logged as such (not as accepted closures)."""
+    rng = np.random.default_rng(7)
+    truth = truth_loop(2.0)
+    scans = [scan(p, rng) for p in truth]
+    rel = odometry(truth, rng, yaw_bias=0.0015)
+    d = np.hypot(*(truth[:, None, :2] - truth[None, :, :2]).transpose(2, 0, 1))
+    pairs = [(q, int(np.argmin(d[q, : q - 60]))) for q in range(100, truth.shape[0], 3)]
+    proposals = {q: [Proposal(q, m, 0.9)] for q, m in pairs if d[q, m] < 0.5}
+    # a gate so tight that no place passes: only heading factors can enter
+    tight = dict(loop_min_gate_m=1e-3, loop_gate_sigmas=1e-3)
+
+    def run(config: GraphConfig) -> GtsamBackend:
+        b = GtsamBackend(config)
+        cov = np.diag(ODO_SIGMAS**2)
+        for k in range(truth.shape[0]):
+            delta = np.zeros(3) if k == 0 else rel[k - 1]
+            b.add_keyframe(Keyframe(k * 100_000, delta, cov, None, scans[k]))
+            b.add_proposals(proposals.get(k, []))
+        b.finish()
+        return b
+
+    def yaw_rms(b: GtsamBackend) -> float:
+        local = in_first_frame(truth)
+        return float(np.sqrt(np.mean(wrap_angle(b.node_poses()[:, 2] - local[:, 2]) ** 2)))
+
+    with_heading = run(GraphConfig(**tight))
+    without = run(GraphConfig(heading_sigma_rad=0.0, **tight))
+    log = with_heading.closure_log()
+    assert not any(c.accepted for c in log)
+    assert with_heading.n_heading_factors == sum(c.heading_only for c in log) >= 10
+    assert without.n_heading_factors == 0 and not any(c.heading_only for c in without.closure_log())
+    print(
+        f"yaw RMS {math.degrees(yaw_rms(without)):.2f} -> {math.degrees(yaw_rms(with_heading)):.2f} deg"
+    )
+    assert yaw_rms(with_heading) < 0.3 * yaw_rms(without)
+    # a heading factor exports as a g2o edge with a yaw-only information
+    heading_edges = [e for e in with_heading.to_pose_graph().edges if e["j"] != e["i"] + 1]
+    assert heading_edges and all(e["info"][0, 0] < 1e-5 for e in heading_edges)
+
+
+def test_bad_search_config_names_the_parameter():
+    with pytest.raises(ConfigError, match="loop_max_ambiguity"):
+        GraphConfig(loop_max_ambiguity=0.0)
+    with pytest.raises(ConfigError, match="heading_sigma_rad"):
+        GraphConfig(heading_sigma_rad=-0.1)
+    with pytest.raises(ConfigError, match="loop_search_resolution_m"):
+        GraphConfig(loop_search_resolution_m=0.0)
