@@ -126,3 +126,29 @@ def test_kernel_does_not_touch_the_input_spike_list() -> None:
     _run_kernel(indptr, indices, _initial_state(rng, 20, 4), _params(1e-4, True))
     np.testing.assert_array_equal(indptr, before[0])
     np.testing.assert_array_equal(indices, before[1])
+
+
+def test_lazy_error_decay_matches_twin_across_calls() -> None:
+    """Sparse DVS-like input (most bins without a coding spike, so the kernel visits only the
+    error neurons with an input spike and lets the others catch up later), run as several
+    kernel calls: the state after every call equals the dense numpy twin's."""
+    rng = np.random.default_rng(11)
+    n_in, m, n_steps = 300, 12, 1200
+    indptr, indices = _spike_list(rng, n_in, n_steps, 0.02)
+    state = _initial_state(rng, n_in, m)
+    params = _params(1e-4, True)
+    st_k = {k: v.copy() for k, v in state.items()}
+    st_n = {k: v.copy() for k, v in state.items()}
+    silent_bins = 0
+    for lo in range(0, n_steps, 100):  # 12 calls of 100 bins
+        hi = lo + 100
+        sub_ptr = indptr[lo : hi + 1] - indptr[lo]
+        sub_idx = indices[indptr[lo] : indptr[hi]]
+        spikes_k, n_err_k, st_k = _run_kernel(sub_ptr, sub_idx, st_k, params)
+        spikes_n, n_err_n = naive_run_ensemble(sub_ptr, sub_idx, st_n, **params)
+        np.testing.assert_array_equal(spikes_k, spikes_n)
+        np.testing.assert_array_equal(n_err_k, n_err_n)
+        for key in ("phi", "w", "v_c", "v_e", "xc", "ye", "yq"):
+            np.testing.assert_allclose(st_k[key], st_n[key], rtol=0, atol=1e-9, err_msg=key)
+        silent_bins += int((spikes_k.sum(axis=1) == 0).sum())
+    assert 0.2 * n_steps < silent_bins < n_steps  # both paths of the kernel ran

@@ -72,6 +72,16 @@ def _run_ensemble(
     ltp_w = eta_w * a_p
     ltd_w = eta_w * a_n
     weight_decay = 1.0 - eta_d * lambda_2
+    # lazy decay of the error neurons: t_last[n] = the step (of this call) that last updated
+    # neuron n (-1: the state it came in with); pow_*[g] = decay^g
+    t_last = np.full(n_in, -1, dtype=np.int64)
+    pow_e = np.empty(n_steps + 1)
+    pow_n = np.empty(n_steps + 1)
+    pow_e[0] = 1.0
+    pow_n[0] = 1.0
+    for g in range(1, n_steps + 1):
+        pow_e[g] = pow_e[g - 1] * decay_e
+        pow_n[g] = pow_n[g - 1] * decay_n
     for k in range(n_steps):
         sc = scale[0]
         inv = 1.0 / sc
@@ -120,12 +130,29 @@ def _run_ensemble(
             for t in range(n_c):
                 xc[c_idx[t]] += 1.0
         # -- signed error neurons (J = Psi c(k) - s(k)), fused with Phi / Psi plasticity --------
+        # Without coding spikes only the neurons with an input spike can change (the others
+        # decay towards 0 and cannot reach a threshold): visit those, and let the rest catch up
+        # their decay (potential and trace) when next visited.
         n_e = 0
-        for n in range(n_in):
+        n_visit = n_in if n_c > 0 else hi - lo
+        for a in range(n_visit):
+            n = a if n_c > 0 else indices[lo + a]
+            v = v_e[n]
+            y = ye[n]
+            gap = k - 1 - t_last[n]
+            if gap > 0:
+                v *= pow_e[gap]
+                if abs(v) < TRACE_FLOOR:
+                    v = 0.0
+                if learning:  # (the traces only move while learning)
+                    y *= pow_n[gap]
+                    if abs(y) < TRACE_FLOOR:
+                        y = 0.0
+            t_last[n] = k
             acc = 0.0
             for t in range(n_c):
                 acc += phi[n, c_idx[t]]
-            v = decay_e * v_e[n] + g_e * (sc * acc - s_mark[n])
+            v = decay_e * v + g_e * (sc * acc - s_mark[n])
             sign = 0.0
             if v >= error_threshold:
                 sign = 1.0
@@ -143,7 +170,6 @@ def _run_ensemble(
                     for i in range(m):
                         q[i] -= f * phi[n, i]
                 # LTD: pre c_m after post e_n (trace of strictly earlier error spikes)
-                y = ye[n]
                 if y != 0.0:
                     f = ltd * y * inv
                     for t in range(n_c):
@@ -181,3 +207,12 @@ def _run_ensemble(
             s_mark[indices[a]] = 0
         for i in range(m):
             c_prev[i] = spikes[k, i]
+    # bring every error neuron up to the last step, so that the state is exact between calls
+    for n in range(n_in):
+        gap = n_steps - 1 - t_last[n]
+        if gap > 0:
+            v = v_e[n] * pow_e[gap]
+            v_e[n] = v if abs(v) >= TRACE_FLOOR else 0.0
+            if learning:
+                y = ye[n] * pow_n[gap]
+                ye[n] = y if abs(y) >= TRACE_FLOOR else 0.0
