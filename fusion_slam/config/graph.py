@@ -40,7 +40,9 @@ class GraphConfig:
     max_correction_deg: float = 30.0  # ... or turns further than this from the seed
     loop_gate_sigmas: float = 2.0  # ... or further than this x the relative position sigma
     loop_min_gate_m: float = 0.5  # (never below this gate)
-    loop_max_separation_m: float = 1.0  # a closure joins the same place: nodes <= this apart
+    # a closure joins the same place: registered nodes <= this apart (the evaluation counts an
+    # accepted closure false beyond 1 m of ground truth; registration errors reach 0.2 m)
+    loop_max_separation_m: float = 0.7
     # correlative search (graph/correlative.py) before ICP: +- window (0 = off), +- yaw, grid;
     # a closure is rejected when a place >= loop_max_separation_m away scores more than
     # loop_max_ambiguity x the best (aliased aisles one rack pitch apart)
@@ -48,6 +50,7 @@ class GraphConfig:
     loop_search_yaw_deg: float = 15.0
     loop_search_resolution_m: float = 0.2
     loop_max_ambiguity: float = 0.9
+    loop_ambiguity_separation_m: float = 1.0  # "another place": this far from the best pose
     # heading constraints: a good registration whose *place* is rejected (ambiguous, outside the
     # gate) still measures the relative heading -- aliased aisles are parallel. It enters as a
     # yaw-only factor with this sigma (0 = off). seq2 fusion MAE_L 1.25 -> 0.12 m (58 factors,
@@ -91,6 +94,7 @@ class GraphConfig:
             map_voxel_m=self.map_voxel_m,
             map_outlier_std_ratio=self.map_outlier_std_ratio,
             loop_search_resolution_m=self.loop_search_resolution_m,
+            loop_ambiguity_separation_m=self.loop_ambiguity_separation_m,
         )
         for name in ("loop_search_window_m", "loop_search_yaw_deg", "heading_sigma_rad"):
             if getattr(self, name) < 0:

@@ -21,7 +21,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, signal
+from scipy import fft as sp_fft
+from scipy import ndimage
 
 from fusion_slam import FusionSlamError
 
@@ -97,24 +98,33 @@ def correlative_search(
     n_src = src_xy.shape[0]
     n_half = int(math.floor(yaw_window_rad / yaw_step_rad))
     yaws = seed[2] + yaw_step_rad * np.arange(-n_half, n_half + 1)
-    best_per_yaw = []  # (score map, translation grid) per yaw
-    for yaw in yaws:
-        moved = _rotate(src_xy, yaw)
-        s_origin = np.floor(moved.min(axis=0) / resolution_m) * resolution_m
+    moved_all = [_rotate(src_xy, yaw) for yaw in yaws]
+    s_origins = [np.floor(m.min(axis=0) / resolution_m) * resolution_m for m in moved_all]
+    s_shape = np.max(
+        [np.floor((m - o) / resolution_m).max(axis=0) + 1 for m, o in zip(moved_all, s_origins)],
+        axis=0,
+    ).astype(int)
+    # linear correlation by FFT; the field's transform is shared by every rotation
+    full = np.array(shape) + s_shape - 1
+    fast = tuple(sp_fft.next_fast_len(int(n), real=True) for n in full)
+    field_f = sp_fft.rfft2(field, fast)
+    best_per_yaw = []  # (score window, tx, ty, yaw) per rotation
+    for yaw, moved, s_origin in zip(yaws, moved_all, s_origins):
         cells = np.floor((moved - s_origin) / resolution_m).astype(np.int64)
-        s_shape = tuple(cells.max(axis=0) + 1)
-        raster = np.zeros(s_shape)
-        np.add.at(raster, (cells[:, 0], cells[:, 1]), 1.0)
-        corr = signal.fftconvolve(field, raster[::-1, ::-1], mode="full") / n_src
+        # the raster flipped in both axes, so that the convolution is a correlation
+        flat = (s_shape[0] - 1 - cells[:, 0]) * s_shape[1] + (s_shape[1] - 1 - cells[:, 1])
+        raster = np.bincount(flat, minlength=s_shape[0] * s_shape[1]).reshape(s_shape)
+        corr = sp_fft.irfft2(field_f * sp_fft.rfft2(raster, fast), fast)[: full[0], : full[1]]
         # corr[m] places raster cell u on field cell m - (s_shape - 1) + u: translation t =
-        # origin - s_origin + (m - s_shape + 1) * resolution (plus half-cell offsets, equal)
-        tx = origin[0] - s_origin[0] + (np.arange(corr.shape[0]) - s_shape[0] + 1) * resolution_m
-        ty = origin[1] - s_origin[1] + (np.arange(corr.shape[1]) - s_shape[1] + 1) * resolution_m
+        # origin - s_origin + (m - s_shape + 1) * resolution (the half-cell offsets cancel)
+        tx = origin[0] - s_origin[0] + (np.arange(full[0]) - s_shape[0] + 1) * resolution_m
+        ty = origin[1] - s_origin[1] + (np.arange(full[1]) - s_shape[1] + 1) * resolution_m
         ix = np.flatnonzero(np.abs(tx - seed[0]) <= window_m)
         iy = np.flatnonzero(np.abs(ty - seed[1]) <= window_m)
         if ix.size == 0 or iy.size == 0:
             continue
-        best_per_yaw.append((corr[np.ix_(ix, iy)], tx[ix], ty[iy], float(yaw)))
+        window = corr[ix[0] : ix[-1] + 1, iy[0] : iy[-1] + 1] / n_src
+        best_per_yaw.append((window, tx[ix], ty[iy], float(yaw)))
     if not best_per_yaw:
         raise CorrelativeError("the search window does not overlap the target submap")
     # best overall

@@ -110,6 +110,7 @@ class IcpLoopVerifier:
         search_yaw_deg: float = 30.0,
         search_resolution_m: float = 0.2,
         max_ambiguity: float = 1.0,
+        ambiguity_separation_m: float = 1.0,
         heading_only: bool = False,
     ):
         self.max_distance_m = max_distance_m
@@ -127,6 +128,7 @@ class IcpLoopVerifier:
         self.search_yaw_rad = np.deg2rad(search_yaw_deg)
         self.search_resolution_m = search_resolution_m
         self.max_ambiguity = max_ambiguity
+        self.ambiguity_separation_m = ambiguity_separation_m
         self.heading_only = heading_only
 
     @classmethod
@@ -148,6 +150,7 @@ class IcpLoopVerifier:
             search_yaw_deg=config.loop_search_yaw_deg,
             search_resolution_m=config.loop_search_resolution_m,
             max_ambiguity=config.loop_max_ambiguity,
+            ambiguity_separation_m=config.loop_ambiguity_separation_m,
             heading_only=config.heading_sigma_rad > 0,
         )
 
@@ -202,7 +205,7 @@ class IcpLoopVerifier:
                     yaw_window_rad=self.search_yaw_rad,
                     resolution_m=self.search_resolution_m,
                     sigma_m=self.search_resolution_m,
-                    separation_m=self.max_separation_m,
+                    separation_m=self.ambiguity_separation_m,
                 )
             except CorrelativeError as exc:
                 return VerificationResult(False, f"no overlap: {exc}", seed)
