@@ -139,7 +139,7 @@ def test_precision_recall_on_a_constructed_case():
 
 def test_no_closures_and_no_ground_truth():
     m = loop_closure_metrics([], None)
-    assert m == {"loop_closures_proposed": 0, "loop_closures_accepted": 0}
+    assert m == {"loop_closures_proposed": 0, "loop_closures_accepted": 0, "heading_factors": 0}
     gt = _loop_gt()
     m = loop_closure_metrics([], gt, gt["t_us"][::100])
     assert m["loop_closure_precision"] is None and m["loop_closure_recall"] == 0.0
@@ -190,3 +190,20 @@ def test_compute_metrics_with_a_trajectory_outside_the_ground_truth():
     m = compute_metrics(est, gt[::5], gt, [])
     assert m["mae_l_m"] is None and "evaluation_error" in m
     assert m["odometry_mae_l_m"] < 1e-9 and m["obstacle_mae_m_m"] is None
+
+
+def test_heading_factors_are_counted_and_checked_against_ground_truth():
+    gt = _loop_gt()
+    t = gt["t_us"]
+    yaw = gt["yaw_rad"]
+    rows = []
+    for k, (q, m) in enumerate([(900, 100), (950, 150), (990, 190)]):
+        true_dyaw = float(wrap_angle(yaw[q] - yaw[m]))
+        rows.append(
+            ClosureDecision(q, m, int(t[q]), int(t[m]), 0.9, False, "heading only (gate)",
+                            dyaw_rad=true_dyaw + math.radians(k), heading_only=True)
+        )  # fmt: skip
+    m = loop_closure_metrics(rows, gt, t[::100])
+    assert m["heading_factors"] == 3 and m["loop_closures_accepted"] == 0
+    assert m["loop_closures_false"] == 0  # a heading factor is not a closure
+    assert m["heading_yaw_error_median_deg"] == pytest.approx(1.0, abs=1e-6)

@@ -18,6 +18,9 @@ rotation invariant, so the frame matters).
   ``min_time_gap_s`` older lies within ``distance_m`` and ``max_yaw_deg`` of it. Precision =
   true accepted / accepted; recall = revisit nodes with at least one true accepted closure (the
   node being the later of the pair) / revisit nodes. Undefined ratios are ``None``.
+- Heading factors (``heading_only`` rows: registrations whose place was rejected, used as yaw-only
+  constraints): ``heading_factors`` counts them, ``heading_yaw_error_median_deg`` / ``_p90_deg``
+  compare their measured relative heading with the ground truth's. They are not closures.
 """
 
 from __future__ import annotations
@@ -54,6 +57,8 @@ CLOSURE_DTYPE = np.dtype(
         ("match_t_us", np.int64),
         ("score", np.float64),
         ("accepted", np.bool_),
+        ("heading_only", np.bool_),  # a yaw-only factor, not a closure (absent: False)
+        ("dyaw_rad", np.float64),  # measured relative heading (absent: NaN)
     ]
 )
 
@@ -258,14 +263,16 @@ def closure_table(closures: Sequence[ClosureDecision] | np.ndarray | Mapping) ->
         return out
     for name in CLOSURE_DTYPE.names:
         if name not in cols:
-            if name == "score":
+            if name in ("score", "dyaw_rad"):
                 out[name] = np.nan
                 continue
+            if name == "heading_only":
+                continue  # zeros: False
             raise MetricsError(f"closure table has no '{name}' column")
         values = np.asarray(cols[name]).reshape(-1)
         if values.shape[0] != n:
             raise MetricsError(f"closure column '{name}' has {values.shape[0]} rows, expected {n}")
-        if name == "accepted" and values.dtype.kind in "USO":
+        if name in ("accepted", "heading_only") and values.dtype.kind in "USO":
             values = np.isin(np.char.lower(values.astype(str)), ("1", "true", "yes"))
         try:
             out[name] = values.astype(out[name].dtype)
@@ -320,6 +327,7 @@ def loop_closure_metrics(
     out: dict = {
         "loop_closures_proposed": int(table.size),
         "loop_closures_accepted": int(np.count_nonzero(table["accepted"])),
+        "heading_factors": int(np.count_nonzero(table["heading_only"])),
     }
     if ground_truth is None or np.asarray(ground_truth).size == 0:
         return out
@@ -335,6 +343,13 @@ def loop_closure_metrics(
     m = positions(interpolate_poses(gt, table["match_t_us"]))
     true = inside & (np.hypot(q[:, 0] - m[:, 0], q[:, 1] - m[:, 1]) <= distance_m)
     acc = table["accepted"] & inside
+    heading = table["heading_only"] & inside
+    if heading.any():
+        yaw_q = interpolate_poses(gt, table["query_t_us"][heading])["yaw_rad"]
+        yaw_m = interpolate_poses(gt, table["match_t_us"][heading])["yaw_rad"]
+        err_deg = np.degrees(np.abs(wrap_angle(table["dyaw_rad"][heading] - (yaw_q - yaw_m))))
+        out["heading_yaw_error_median_deg"] = float(np.median(err_deg))
+        out["heading_yaw_error_p90_deg"] = float(np.percentile(err_deg, 90))
     n_acc, n_true_acc = int(np.count_nonzero(acc)), int(np.count_nonzero(acc & true))
     out.update(
         {
