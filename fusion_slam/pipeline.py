@@ -35,7 +35,7 @@ from fusion_slam.slam import Slam, check_streams
 log = logging.getLogger(__name__)
 
 CHUNK_US = 100_000  # stream the sequence in 100 ms windows
-MAX_SIMILARITY_NODES = 2000  # side of the saved / plotted code similarity matrix
+MAX_SIMILARITY_NODES = 1000  # side of the saved / plotted code similarity matrix
 
 
 @dataclass
@@ -254,7 +254,7 @@ def similarity_for_plot(slam: Slam, max_nodes: int = MAX_SIMILARITY_NODES) -> tu
     """(float32 similarity matrix of every ``step``-th node's code, ``step``): bounded in size
     however long the flight (a 10 Hz RatSLAM run makes 18,000 nodes in 30 minutes)."""
     step = max(1, -(-len(slam.proposer) // max_nodes))
-    return slam.proposer.similarity_matrix(step).astype(np.float32), step
+    return slam.proposer.similarity_matrix(step), step
 
 
 def config_summary(config: SlamConfig) -> dict:

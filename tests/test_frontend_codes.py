@@ -108,7 +108,7 @@ def test_incremental_equals_brute_force() -> None:
         want = ok[np.argsort(-sims[ok], kind="stable")][:4]
         assert [p.match for p in got] == [100 + j for j in want]
         np.testing.assert_allclose([p.score for p in got], sims[want])
-    np.testing.assert_allclose(prop.similarity_matrix(), unit @ unit.T, atol=1e-12)
+    np.testing.assert_allclose(prop.similarity_matrix(), unit @ unit.T, atol=1e-6)
     assert len(prop) == 300 and prop.node_ids[0] == 100
 
 

@@ -48,9 +48,14 @@ class GraphConfig:
     # loop_max_ambiguity x the best (aliased aisles one rack pitch apart)
     loop_search_window_m: float = 4.5
     loop_search_yaw_deg: float = 15.0
+    loop_search_yaw_step_deg: float = 2.0  # (3 deg: seq2 RTF 10.6 -> 12.1, but coarser ambiguity)
     loop_search_resolution_m: float = 0.2
     loop_max_ambiguity: float = 0.9
     loop_ambiguity_separation_m: float = 1.0  # "another place": this far from the best pose
+    # after a closure (heading factor), the next this-many nodes get no other (verification
+    # skipped): on a repeated route consecutive closures add little and every factor adds
+    # iSAM2 fill-in (memory and time on long flights); 1 = every node may close
+    loop_spacing_nodes: int = 3
     # heading constraints: a good registration whose *place* is rejected (ambiguous, outside the
     # gate) still measures the relative heading -- aliased aisles are parallel. It enters as a
     # yaw-only factor with this sigma (0 = off). seq2 fusion MAE_L 1.25 -> 0.12 m (58 factors,
@@ -94,6 +99,7 @@ class GraphConfig:
             map_voxel_m=self.map_voxel_m,
             map_outlier_std_ratio=self.map_outlier_std_ratio,
             loop_search_resolution_m=self.loop_search_resolution_m,
+            loop_search_yaw_step_deg=self.loop_search_yaw_step_deg,
             loop_ambiguity_separation_m=self.loop_ambiguity_separation_m,
         )
         for name in ("loop_search_window_m", "loop_search_yaw_deg", "heading_sigma_rad"):
@@ -102,6 +108,10 @@ class GraphConfig:
         if not 0.0 < self.loop_max_ambiguity <= 1.0:
             raise ConfigError(
                 f"graph.loop_max_ambiguity must be in (0, 1], got {self.loop_max_ambiguity}"
+            )
+        if self.loop_spacing_nodes < 1:
+            raise ConfigError(
+                f"graph.loop_spacing_nodes must be >= 1, got {self.loop_spacing_nodes}"
             )
         for name in ("icp_min_inliers", "submap_radius_nodes", "map_outlier_neighbours"):
             if getattr(self, name) < 0:

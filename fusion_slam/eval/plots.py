@@ -188,7 +188,7 @@ def plot_similarity_matrix(
     """The (n, n) node-code similarity matrix, accepted closures as red crosses at (query, match)
     and (match, query), rejected proposals as white circles at (query, match). Node ids index
     rows/columns."""
-    sim = np.asarray(similarity, dtype=np.float64)
+    sim = np.asarray(similarity, dtype=np.float32)
     if sim.ndim != 2:
         raise PlotError(f"similarity must be a 2-D matrix, got shape {sim.shape}")
     accepted, rejected = _closure_pairs(closures)

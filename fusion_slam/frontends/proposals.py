@@ -98,10 +98,10 @@ class LoopProposer:
         return proposals
 
     def similarity_matrix(self, step: int = 1) -> np.ndarray:
-        """Cosine similarities of every ``step``-th stored code (for plots)."""
+        """Cosine similarities (float32) of every ``step``-th stored code (for plots)."""
         if self._codes is None:
-            return np.zeros((0, 0))
-        codes = self._codes[: self._n : step]
+            return np.zeros((0, 0), dtype=np.float32)
+        codes = self._codes[: self._n : step].astype(np.float32)
         return codes @ codes.T
 
 

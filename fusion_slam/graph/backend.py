@@ -49,7 +49,7 @@ class Proposal:
     score: float
 
 
-@dataclass
+@dataclass(slots=True)
 class ClosureDecision:
     """The verdict on one proposal, as logged in ``loop_closures.csv``."""
 

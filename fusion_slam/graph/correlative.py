@@ -92,6 +92,10 @@ def correlative_search(
         raise CorrelativeError("correlative search input contains NaN")
     # field over the target, padded so that a source point up to 3 sigma off still scores
     pad = 3.0 * sigma_m
+    reach = window_m + float(np.sqrt((src_xy**2).sum(axis=1).max())) + pad
+    lo, hi = dst_xy.min(axis=0), dst_xy.max(axis=0)
+    if np.any(seed[:2] + reach < lo) or np.any(seed[:2] - reach > hi):
+        raise CorrelativeError("the search window does not overlap the target submap")
     origin = dst_xy.min(axis=0) - pad
     shape = tuple(np.ceil((dst_xy.max(axis=0) + pad - origin) / resolution_m).astype(int) + 1)
     field = likelihood_field(dst_xy, origin, shape, resolution_m, sigma_m)

@@ -108,6 +108,7 @@ class IcpLoopVerifier:
         max_separation_m: float = 1.0,
         search_window_m: float = 0.0,
         search_yaw_deg: float = 30.0,
+        search_yaw_step_deg: float = 2.0,
         search_resolution_m: float = 0.2,
         max_ambiguity: float = 1.0,
         ambiguity_separation_m: float = 1.0,
@@ -126,6 +127,7 @@ class IcpLoopVerifier:
         self.max_separation_m = max_separation_m
         self.search_window_m = search_window_m
         self.search_yaw_rad = np.deg2rad(search_yaw_deg)
+        self.search_yaw_step_rad = np.deg2rad(search_yaw_step_deg)
         self.search_resolution_m = search_resolution_m
         self.max_ambiguity = max_ambiguity
         self.ambiguity_separation_m = ambiguity_separation_m
@@ -148,6 +150,7 @@ class IcpLoopVerifier:
             max_separation_m=config.loop_max_separation_m,
             search_window_m=config.loop_search_window_m,
             search_yaw_deg=config.loop_search_yaw_deg,
+            search_yaw_step_deg=config.loop_search_yaw_step_deg,
             search_resolution_m=config.loop_search_resolution_m,
             max_ambiguity=config.loop_max_ambiguity,
             ambiguity_separation_m=config.loop_ambiguity_separation_m,
@@ -203,6 +206,7 @@ class IcpLoopVerifier:
                     seed,
                     window_m=self.search_window_m,
                     yaw_window_rad=self.search_yaw_rad,
+                    yaw_step_rad=self.search_yaw_step_rad,
                     resolution_m=self.search_resolution_m,
                     sigma_m=self.search_resolution_m,
                     separation_m=self.ambiguity_separation_m,

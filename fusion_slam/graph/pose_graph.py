@@ -104,6 +104,8 @@ class GtsamBackend:
             gtsam.noiseModel.Diagonal.Sigmas(self._heading_sigmas),
         )
         self.n_heading_factors = 0
+        self._last_closed_node = -(10**9)  # the last node given a loop / heading factor
+        self._last_heading_node = -(10**9)
         self._node_angle_rad = math.radians(c.node_angle_deg)
         self._isam = self._new_isam()
         self._factors = gtsam.NonlinearFactorGraph()  # every factor, for the batch pass
@@ -181,6 +183,7 @@ class GtsamBackend:
         factors = gtsam.NonlinearFactorGraph()
         closed_now: set[int] = set()
         heading_now: set[int] = set()
+        spacing = self.config.loop_spacing_nodes
         for p in proposals:
             q, m = self._check_pair(p.query, p.match)
             if (q, m) in self._closed:
@@ -191,17 +194,28 @@ class GtsamBackend:
                     p, VerificationResult(False, "node already closed", np.full(3, np.nan))
                 )
                 continue
+            if 0 < q - self._last_closed_node < spacing:  # a closure a moment ago holds
+                reason = f"closed {q - self._last_closed_node} nodes ago"
+                self._decide(p, VerificationResult(False, reason, np.full(3, np.nan)))
+                continue
             gate_m = self._correction_gate_m(q, m)
             res = self.verifier.verify(q, m, self._estimate, self._points, gate_m)
-            use_heading = res.heading_only and q not in heading_now and q not in closed_now
+            use_heading = (
+                res.heading_only
+                and q not in heading_now
+                and q not in closed_now
+                and q - self._last_heading_node >= spacing
+            )
             self._decide(p, res, heading_used=use_heading)
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
             if res.accepted:
                 self._add_loop_factor(factors, q, m, res.relative_xyyaw)
                 closed_now.add(q)
+                self._last_closed_node = q
             elif use_heading:
                 self._add_heading_factor(factors, q, m, float(res.relative_xyyaw[2]))
                 heading_now.add(q)
+                self._last_heading_node = q
         if factors.size():
             self._update(factors, gtsam.Values(), extra=self.config.isam2_extra_updates)
 
