@@ -132,3 +132,17 @@ def test_bad_input_is_a_clear_error(tmp_path):
         m.export(tmp_path / "map.txt")
     with pytest.raises(ObstacleMapError, match="voxel_m"):
         ObstacleMap(voxel_m=0)
+
+
+def test_point_cloud_is_computed_once_per_map_state():
+    m = ObstacleMap(voxel_m=0.05)
+    m.add_node(0, np.array([[1.0, 0.0], [2.0, 0.5]]))
+    m.update_poses(np.array([0]), np.array([[0.0, 0.0, 0.0]]))
+    first = m.point_cloud()
+    first.points.append([9.0, 9.0, 0.0])  # a caller's copy: the cache is not touched
+    assert len(m.point_cloud().points) == 2
+    m.update_poses(np.array([0]), np.array([[1.0, 0.0, 0.0]]))  # moved: recomputed
+    np.testing.assert_allclose(np.sort(np.asarray(m.point_cloud().points)[:, 0]), [2.0, 3.0])
+    m.add_node(1, np.array([[0.5, 0.0]]))
+    m.update_poses(np.array([0, 1]), np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert len(m.point_cloud().points) == 3

@@ -52,6 +52,15 @@ def _as_alignment(alignment: AlignmentLike) -> Alignment2D | None:
     return Alignment2D.from_dict(dict(alignment))
 
 
+MAX_CURVE_POINTS = 20_000  # longer trajectories are drawn every k-th pose (memory, file size)
+
+
+def _thin(xy: np.ndarray) -> np.ndarray:
+    """Every k-th row of ``xy`` (and the last) so that at most ``MAX_CURVE_POINTS`` are drawn."""
+    step = -(-xy.shape[0] // MAX_CURVE_POINTS)
+    return xy if step <= 1 else np.vstack([xy[::step], xy[-1:]])
+
+
 def _has(poses: np.ndarray | None) -> bool:
     return poses is not None and np.asarray(poses).size > 0
 
@@ -112,11 +121,13 @@ def plot_trajectories(
         gt_xy = positions(ground_truth)
         if align is not None:
             gt_xy = align.apply_xy(gt_xy)
+        gt_xy = _thin(gt_xy)
         ax.plot(gt_xy[:, 0], gt_xy[:, 1], color="k", lw=1.2, label="ground truth (aligned)")
     if _has(odometry):
         odo_xy = positions(as_poses(odometry, "odometry"))
         if has_gt and align is not None and odo_align is not None:
             odo_xy = align.compose(odo_align.inverse()).apply_xy(odo_xy)
+        odo_xy = _thin(odo_xy)
         ax.plot(odo_xy[:, 0], odo_xy[:, 1], color="tab:orange", lw=1.0, ls="--", label="odometry")
     if estimate.size:
         xy = positions(estimate)

@@ -60,6 +60,7 @@ class ObstacleMap:
         self._world = np.zeros((0, 2))
         self._n_points = 0
         self.n_reprojected_points = 0  # running total, for benchmarks
+        self._cloud = None  # point_cloud() of the current state (export and plots share it)
 
     # -- building ----------------------------------------------------------------------------
     def add_node(self, node_id: int, points_local_xy: np.ndarray) -> None:
@@ -84,6 +85,7 @@ class ObstacleMap:
         self._local[self._n_points : end] = pts
         self._world[self._n_points : end] = np.nan
         self._n_points = end
+        self._cloud = None
 
     def _grow_nodes(self, n: int) -> None:
         if n <= self._ids.shape[0]:
@@ -150,6 +152,7 @@ class ObstacleMap:
         self._world[idx, 0] = c * loc[:, 0] - s * loc[:, 1] + pose[:, 0]
         self._world[idx, 1] = s * loc[:, 0] + c * loc[:, 1] + pose[:, 1]
         self.n_reprojected_points += total
+        self._cloud = None
 
     # -- outputs -----------------------------------------------------------------------------
     @property
@@ -164,7 +167,14 @@ class ObstacleMap:
 
     def point_cloud(self):
         """Open3D cloud (z = 0) of :meth:`points_xy`, voxel-downsampled, optionally with
-        statistical outlier removal."""
+        statistical outlier removal (computed once per map state; a copy is returned)."""
+        import open3d as o3d
+
+        if self._cloud is None:
+            self._cloud = self._filtered_cloud()
+        return o3d.geometry.PointCloud(self._cloud)
+
+    def _filtered_cloud(self):
         import open3d as o3d
 
         xy = self.points_xy()
