@@ -273,3 +273,21 @@ def test_verifier_rejects_sparse_submaps():
     poses = np.zeros((2, 3))
     res = v.verify(1, 0, poses, [np.zeros((3, 2)), np.zeros((3, 2))])
     assert not res.accepted and "too few points" in res.reason
+
+
+def test_oldest_match_is_tried_first():
+    """Of a node's proposals the oldest match is verified first (laps tie to the first visit)."""
+    from fusion_slam.graph.loop_verify import VerificationResult
+
+    class AcceptAll:
+        def verify(self, query, match, poses, points, gate_m=None):
+            return VerificationResult(True, "ok", np.zeros(3))
+
+    b = GtsamBackend(GraphConfig(), verifier=AcceptAll())
+    for k in range(60):
+        delta = np.zeros(3) if k == 0 else np.array([0.3, 0.0, 0.0])
+        b.add_keyframe(Keyframe(k * 100_000, delta, np.diag(ODO_SIGMAS**2), None))
+    b.add_proposals([Proposal(59, 40, 0.95), Proposal(59, 5, 0.7), Proposal(59, 20, 0.8)])
+    log = b.closure_log()
+    assert [(d.match, d.accepted) for d in log] == [(5, True), (20, False), (40, False)]
+    assert log[1].reason == "node already closed"

@@ -179,7 +179,12 @@ class GtsamBackend:
 
     def add_proposals(self, proposals: list[Proposal]) -> None:
         """Verify every proposal (ICP on local submaps), log it, insert the accepted ones as
-        robust loop factors and update iSAM2 once."""
+        robust loop factors and update iSAM2 once.
+
+        A node's proposals are tried oldest match first: on a route flown many times, closures
+        then tie every lap to the first visit instead of to each other, which keeps the Bayes
+        tree's cliques (iSAM2 memory and time) from growing with the number of laps."""
+        proposals = sorted(proposals, key=lambda p: (p.query, p.match))
         factors = gtsam.NonlinearFactorGraph()
         closed_now: set[int] = set()
         heading_now: set[int] = set()
