@@ -212,7 +212,7 @@ class IcpLoopVerifier:
                     separation_m=self.ambiguity_separation_m,
                 )
             except CorrelativeError as exc:
-                return VerificationResult(False, f"no overlap: {exc}", seed)
+                return VerificationResult(False, f"search: {exc}", seed)
             ambiguity = found.ambiguity
             init = pose_matrix(found.best_xyyaw)
         else:
