@@ -13,6 +13,8 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from fusion_slam import FusionSlamError
 from fusion_slam.config import SlamConfig
 
@@ -204,8 +206,27 @@ def _markdown(header: list[str], body: list[list[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def write_mae_plot(rows: list[dict], path: Path) -> Path | None:
+    """``mae_l.png``: MAE_L per method (odometry first) and sequence, means over seeds (None when
+    no run has a ground-truth MAE_L)."""
+    from fusion_slam.eval.plots import plot_mae_comparison
+
+    sequences = list(dict.fromkeys(r["sequence"] for r in rows))
+    methods = ["odometry only (EKF)"] + list(dict.fromkeys(_method(r) for r in rows))
+    values = np.full((len(methods), len(sequences)), np.nan)
+    for j, s in enumerate(sequences):
+        sr = [r for r in rows if r["sequence"] == s]
+        values[0, j] = _mean(sr, "odometry_mae_l_m")
+        for i, method in enumerate(methods[1:], start=1):
+            values[i, j] = _mean([r for r in sr if _method(r) == method], "mae_l_m")
+    if not np.any(np.isfinite(values)):
+        return None
+    return plot_mae_comparison(path, methods, sequences, values)
+
+
 def write_tables(rows: list[dict], out_dir: Path) -> dict[str, Path]:
-    """Write the Table-II and back-end tables (Markdown + CSV) and all rows (CSV)."""
+    """Write the Table-II and back-end tables (Markdown + CSV), all rows (CSV) and the MAE_L
+    bar chart (``mae_l.png``)."""
     import csv
 
     from fusion_slam.io.atomic import atomic_path
@@ -228,6 +249,7 @@ def write_tables(rows: list[dict], out_dir: Path) -> dict[str, Path]:
             writer = csv.writer(fh)
             writer.writerow(header)
             writer.writerows(body)
+    paths["mae_plot"] = write_mae_plot(rows, out_dir / "mae_l.png")
     columns = list(dict.fromkeys(k for r in rows for k in r if not isinstance(r[k], dict | list)))
     with atomic_path(paths["runs_csv"]) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")

@@ -69,3 +69,14 @@ def test_similarity_plot(tmp_path):
     assert _is_png(plots.plot_similarity_matrix(tmp_path / "z.png", np.zeros((0, 0)), []))
     with pytest.raises(plots.PlotError):
         plots.plot_similarity_matrix(tmp_path / "bad.png", np.zeros(4), [])
+
+
+def test_mae_comparison_plot(tmp_path):
+    methods = ["odometry only (EKF)", "ORB / gtsam", "DVS-Radar / gtsam"]
+    values = np.array([[0.22, 2.4], [0.03, np.nan], [0.02, 0.12]])
+    out = plots.plot_mae_comparison(tmp_path / "mae.png", methods, ["seq1", "seq3"], values)
+    assert out.stat().st_size > 1000
+    with pytest.raises(plots.PlotError, match="shape"):
+        plots.plot_mae_comparison(tmp_path / "bad.png", methods, ["seq1"], values)
+    with pytest.raises(plots.PlotError, match="no positive"):
+        plots.plot_mae_comparison(tmp_path / "nan.png", methods[:1], ["seq1"], np.array([[np.nan]]))

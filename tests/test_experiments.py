@@ -16,6 +16,7 @@ def test_dask_scheduler_gives_the_local_result(short_seq1, tmp_path):
     assert local[0]["mae_l_m"] == pytest.approx(remote[0]["mae_l_m"], abs=1e-9)
     tables = write_tables(local + remote, tmp_path)
     assert "Radar / gtsam" in tables["markdown"].read_text()
+    assert tables["mae_plot"].stat().st_size > 0  # the MAE_L bar chart
 
 
 def test_unreachable_scheduler_is_one_clear_error(tmp_path):

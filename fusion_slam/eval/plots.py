@@ -231,3 +231,40 @@ def plot_similarity_matrix(
         ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title or "code similarity and loop closures")
     return _save(fig, path)
+
+
+def plot_mae_comparison(
+    path: str | Path,
+    methods: Sequence[str],
+    sequences: Sequence[str],
+    mae_l_m: np.ndarray,
+    title: str | None = None,
+) -> Path:
+    """Grouped horizontal bars of MAE_L (m, log scale): one group per method, one bar per
+    sequence. ``mae_l_m`` is (methods, sequences); NaN cells (method not run there) are left out.
+    Shows at a glance which methods keep working on which sequence (e.g. seq3 vs seq3_lit)."""
+    values = np.asarray(mae_l_m, dtype=np.float64)
+    if values.shape != (len(methods), len(sequences)):
+        raise PlotError(
+            f"mae_l_m must have shape ({len(methods)}, {len(sequences)}), got {values.shape}"
+        )
+    if not np.any(np.isfinite(values) & (values > 0)):
+        raise PlotError("no positive finite MAE_L value to plot")
+    fig = _figure((7.5, 0.55 * len(methods) * max(1, len(sequences)) ** 0.5 + 1.6))
+    ax = fig.add_subplot(1, 1, 1)
+    height = 0.8 / len(sequences)
+    for j, seq in enumerate(sequences):
+        y = np.arange(len(methods)) + (j - (len(sequences) - 1) / 2) * height
+        ok = np.isfinite(values[:, j]) & (values[:, j] > 0)
+        ax.barh(y[ok], values[ok, j], height=height, label=seq)
+        for yy, v in zip(y[ok], values[ok, j]):
+            ax.text(v * 1.05, yy, f"{v:.2f}", va="center", fontsize=7)
+    ax.set_yticks(np.arange(len(methods)))
+    ax.set_yticklabels(methods, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xscale("log")
+    ax.set_xlabel("MAE_L (m, log scale)")
+    ax.grid(True, axis="x", lw=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(title or "localisation error per method and sequence")
+    return _save(fig, path)
