@@ -63,6 +63,7 @@ CLOSURE_DTYPE = np.dtype(
 )
 
 DEFAULT_SPACING_M = 0.02
+_REVISIT_CHUNK = 2000  # nodes per KD-tree ball query in ground_truth_revisits
 
 
 class MetricsError(FusionSlamError):
@@ -296,15 +297,18 @@ def ground_truth_revisits(
         return out
     gt = interpolate_poses(ground_truth, t)
     xy = positions(gt)
-    pairs = cKDTree(xy).query_pairs(r=distance_m, p=2.0, output_type="ndarray")
-    if pairs.size == 0:
-        return out
-    i, j = pairs[:, 0], pairs[:, 1]
-    gap_ok = np.abs(t[i] - t[j]) >= min_time_gap_s * 1e6
-    yaw_ok = np.abs(wrap_angle(gt["yaw_rad"][i] - gt["yaw_rad"][j])) < math.radians(max_yaw_deg)
-    ok = gap_ok & yaw_ok
-    later = np.where(t[i] >= t[j], i, j)[ok]
-    out[later] = True
+    yaw = gt["yaw_rad"]
+    tree = cKDTree(xy)
+    gap_us = min_time_gap_s * 1e6
+    max_yaw = math.radians(max_yaw_deg)
+    # in chunks of nodes: a route flown many times has millions of pairs within distance_m
+    for lo in range(0, t.size, _REVISIT_CHUNK):
+        hi = min(t.size, lo + _REVISIT_CHUNK)
+        for k, near in enumerate(tree.query_ball_point(xy[lo:hi], r=distance_m, p=2.0), lo):
+            near = np.asarray(near, dtype=np.int64)
+            older = near[(t[near] <= t[k] - gap_us) & (near != k)]
+            if older.size and np.any(np.abs(wrap_angle(yaw[older] - yaw[k])) < max_yaw):
+                out[k] = True
     return out
 
 
