@@ -5,7 +5,7 @@ and to detect *aliased* matches before a loop closure is accepted.
 The target points become a likelihood field on a grid (``resolution_m``): exp(-d^2 / 2 sigma^2)
 of the distance d to the nearest target point (``scipy.ndimage.distance_transform_edt``). For each
 rotation on the grid, the rotated source points are rasterised and cross-correlated with the
-field by FFT (``scipy.signal.fftconvolve``): the score of a hypothesis is the mean field value at
+field by FFT (``scipy.fft``; the field's transform is shared by all rotations): the score of a hypothesis is the mean field value at
 the moved source points (1 = every point on a target point, 0 = none near). Hypotheses are
 (x, y, yaw): the source frame's pose in the target frame, as ``relative_pose`` returns.
 
@@ -96,8 +96,8 @@ def correlative_search(
     lo, hi = dst_xy.min(axis=0), dst_xy.max(axis=0)
     if np.any(seed[:2] + reach < lo) or np.any(seed[:2] - reach > hi):
         raise CorrelativeError("the search window does not overlap the target submap")
-    origin = dst_xy.min(axis=0) - pad
-    shape = tuple(np.ceil((dst_xy.max(axis=0) + pad - origin) / resolution_m).astype(int) + 1)
+    origin = lo - pad
+    shape = tuple(np.ceil((hi + pad - origin) / resolution_m).astype(int) + 1)
     field = likelihood_field(dst_xy, origin, shape, resolution_m, sigma_m)
     n_src = src_xy.shape[0]
     n_half = int(math.floor(yaw_window_rad / yaw_step_rad))

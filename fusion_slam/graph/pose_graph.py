@@ -10,9 +10,9 @@ world frame is the first node's frame). Updates are incremental (iSAM2: ``update
 Every loop-closure proposal is verified geometrically (:class:`IcpLoopVerifier`) and logged with
 its verdict. A proposal rejected as a place but registered well enters as a yaw-only factor
 (``heading_only`` in the log: parallel aisles fix the relative heading, which is what gyro drift
-destroys). Accepted closures and heading factors enter with a robust noise model (DCS by default; measured on M3500 with
-100 random false closures, plain L2, Huber and Cauchy ended 15-39 m off, DCS, Geman-McClure and
-GNC-TLS stayed at the clean 1.18 m).
+destroys). Accepted closures and heading factors enter with a robust noise model (DCS by
+default; measured on M3500 with 100 random false closures, plain L2, Huber and Cauchy ended
+15-39 m off, DCS, Geman-McClure and GNC-TLS stayed at the clean 1.18 m).
 """
 
 from __future__ import annotations
@@ -103,9 +103,8 @@ class GtsamBackend:
             c.robust_kernel_param,
             gtsam.noiseModel.Diagonal.Sigmas(self._heading_sigmas),
         )
-        self.n_heading_factors = 0
-        self._last_closed_node = -(10**9)  # the last node given a loop / heading factor
-        self._last_heading_node = -(10**9)
+        self._last_closed_node = -(10**9)  # the last node given a loop factor
+        self._last_heading_node = -(10**9)  # ... and a heading factor
         self._node_angle_rad = math.radians(c.node_angle_deg)
         self._isam = self._new_isam()
         self._factors = gtsam.NonlinearFactorGraph()  # every factor, for the batch pass
@@ -187,7 +186,6 @@ class GtsamBackend:
         proposals = sorted(proposals, key=lambda p: (p.query, p.match))
         factors = gtsam.NonlinearFactorGraph()
         closed_now: set[int] = set()
-        heading_now: set[int] = set()
         spacing = self.config.loop_spacing_nodes
         for p in proposals:
             q, m = self._check_pair(p.query, p.match)
@@ -205,12 +203,8 @@ class GtsamBackend:
                 continue
             gate_m = self._correction_gate_m(q, m)
             res = self.verifier.verify(q, m, self._estimate, self._points, gate_m)
-            use_heading = (
-                res.heading_only
-                and q not in heading_now
-                and q not in closed_now
-                and q - self._last_heading_node >= spacing
-            )
+            # (the spacing also keeps a node to one heading factor)
+            use_heading = res.heading_only and q - self._last_heading_node >= spacing
             self._decide(p, res, heading_used=use_heading)
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
             if res.accepted:
@@ -219,7 +213,6 @@ class GtsamBackend:
                 self._last_closed_node = q
             elif use_heading:
                 self._add_heading_factor(factors, q, m, float(res.relative_xyyaw[2]))
-                heading_now.add(q)
                 self._last_heading_node = q
         if factors.size():
             self._update(factors, gtsam.Values(), extra=self.config.isam2_extra_updates)
@@ -304,6 +297,11 @@ class GtsamBackend:
         """GTSAM objective of the current estimate on every factor (0.5 * sum whitened^2)."""
         return float(self._factors.error(self._values())) if self._times else 0.0
 
+    @property
+    def n_heading_factors(self) -> int:
+        """How many yaw-only heading factors the graph holds (the ``heading_only`` log rows)."""
+        return sum(1 for d in self._log if d.heading_only)
+
     def to_pose_graph(self) -> PoseGraph2D:
         """The graph for g2o export: current poses, odometry and accepted loop edges (loop edges
         carry their Gaussian information; the robust kernel is not representable in g2o)."""
@@ -342,7 +340,7 @@ class GtsamBackend:
                 dyaw_rad=float(rel[2]),
                 correction_m=res.correction_m,
                 ambiguity=res.ambiguity,
-                heading_only=bool(res.heading_only and heading_used),
+                heading_only=heading_used,
             )
         )
 
@@ -366,7 +364,6 @@ class GtsamBackend:
             )
         )
         self._edges.append((m, q, 0.0, 0.0, dyaw_rad, np.diag(1.0 / self._heading_sigmas**2)))
-        self.n_heading_factors += 1
 
     def _update(self, factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, extra: int = 0):
         started = time.perf_counter()
