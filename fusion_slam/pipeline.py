@@ -126,14 +126,14 @@ def run_sequence(
             "radar_updates": slam.n_radar_updates,
             "radar_updates_without_velocity": slam.n_radar_rejected,
         }
-    _write_outputs(slam, out_dir, ground_truth, world_segments, info)
+    similarity = _write_outputs(slam, out_dir, ground_truth, world_segments, info)
     metrics = None
     if ground_truth.size and complete:
         from fusion_slam.eval.report import evaluate_run
 
         metrics = evaluate_run(out_dir)
     if plots:
-        _write_plots(slam, out_dir, ground_truth, world_segments)
+        _write_plots(slam, out_dir, ground_truth, world_segments, similarity)
     accepted = sum(1 for d in slam.closure_log() if d.accepted)
     return RunResult(
         out_dir=out_dir,
@@ -176,7 +176,8 @@ def _write_outputs(
     ground_truth: np.ndarray,
     world_segments: list | None,
     info: dict,
-) -> None:
+) -> tuple[np.ndarray, int]:
+    """Write every output file; returns the saved similarity matrix and its node step."""
     from fusion_slam.io.g2o import write_g2o
     from fusion_slam.io.tum import write_tum
 
@@ -199,6 +200,7 @@ def _write_outputs(
         with open(tmp, "wb") as fh:
             np.save(fh, similarity)
     _write_json(out_dir / "run_info.json", info)
+    return similarity, step
 
 
 def write_closures_csv(path: Path, decisions: list) -> None:
@@ -215,7 +217,11 @@ def write_closures_csv(path: Path, decisions: list) -> None:
 
 
 def _write_plots(
-    slam: Slam, out_dir: Path, ground_truth: np.ndarray, world_segments: list | None
+    slam: Slam,
+    out_dir: Path,
+    ground_truth: np.ndarray,
+    world_segments: list | None,
+    similarity: tuple[np.ndarray, int],
 ) -> None:
     from fusion_slam.eval import plots
 
@@ -242,7 +248,7 @@ def _write_plots(
         world_segments,
         alignment=alignment,
     )
-    similarity, step = similarity_for_plot(slam)
+    similarity, step = similarity  # as saved in similarity.npy
     closures = [
         dataclasses.replace(d, query=d.query // step, match=d.match // step)
         for d in slam.closure_log()
