@@ -4,7 +4,9 @@
 
 Each measurement runs in its own process so its peak RSS (ru_maxrss) is its own. Memory
 independence of flight length: the same pipeline on seq1's loop flown 2 laps (~2.5 min) and
-``--long-laps`` laps (24: ~30 min) in the same world.
+``--long-laps`` laps (24: ~30 min) in the same world, with the default graph and with keyframe
+re-use on revisits (``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose places grow with
+the area flown).
 """
 
 from __future__ import annotations
@@ -20,16 +22,22 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import cached_sequence, emit_json, print_table  # noqa: E402
 
+REUSE_RADIUS_M = 0.5
 
-def _worker(sequence: str, modality: str, backend: str) -> None:
+
+def _worker(sequence: str, modality: str, backend: str, reuse: str = "0") -> None:
     import dataclasses
 
     from fusion_slam.config import SlamConfig
     from fusion_slam.pipeline import run_sequence
 
     config = dataclasses.replace(SlamConfig(), modality=modality, backend=backend)
+    if reuse == "1":
+        graph = dataclasses.replace(config.graph, reuse_radius_m=REUSE_RADIUS_M)
+        config = dataclasses.replace(config, graph=graph)
     with tempfile.TemporaryDirectory() as out:
         result = run_sequence(sequence, out, config, plots=False)
+        places = json.loads((Path(out) / "run_info.json").read_text())["n_places"]
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(
         json.dumps(
@@ -39,15 +47,16 @@ def _worker(sequence: str, modality: str, backend: str) -> None:
                 "rtf": result.realtime_factor,
                 "peak_rss_mb": peak_mb,
                 "nodes": result.n_nodes,
+                "places": places,
                 "mae_l_m": (result.metrics or {}).get("mae_l_m"),
             }
         )
     )
 
 
-def _measure(sequence: Path, modality: str, backend: str) -> dict:
+def _measure(sequence: Path, modality: str, backend: str, reuse: bool = False) -> dict:
     out = subprocess.run(
-        [sys.executable, __file__, "--worker", str(sequence), modality, backend],
+        [sys.executable, __file__, "--worker", str(sequence), modality, backend, str(int(reuse))],
         check=True,
         capture_output=True,
         text=True,
@@ -62,7 +71,7 @@ def main() -> None:
     parser.add_argument("--long-laps", type=int, default=24)
     parser.add_argument("--skip-long", action="store_true")
     parser.add_argument("--json", action="store_true")
-    parser.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
+    parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         _worker(*args.worker)
@@ -70,7 +79,8 @@ def main() -> None:
     rows, figures = [], {}
     main_run = _measure(cached_sequence(args.preset, args.seed), "fusion", "gtsam")
     rows.append([args.preset, "fusion/gtsam", main_run["duration_s"], main_run["wall_s"],
-                 main_run["rtf"], main_run["peak_rss_mb"]])  # fmt: skip
+                 main_run["rtf"], main_run["peak_rss_mb"], main_run["nodes"], main_run["places"],
+                 main_run["mae_l_m"]])  # fmt: skip
     figures.update(
         {
             f"{args.preset}_rtf": main_run["rtf"],
@@ -79,19 +89,32 @@ def main() -> None:
         }
     )
     if not args.skip_long:
-        for label, laps in (("short", 2), ("long", args.long_laps)):
-            r = _measure(cached_sequence("seq1", args.seed, laps=laps), "fusion", "gtsam")
-            rows.append([f"seq1 {laps} laps", "fusion/gtsam", r["duration_s"], r["wall_s"],
-                         r["rtf"], r["peak_rss_mb"]])  # fmt: skip
-            figures[f"{label}_duration_s"] = r["duration_s"]
-            figures[f"{label}_peak_rss_mb"] = r["peak_rss_mb"]
-            figures[f"{label}_rtf"] = r["rtf"]
-        figures["memory_ratio_long_over_short"] = (
-            figures["long_peak_rss_mb"] / figures["short_peak_rss_mb"]
-        )
+        for reuse, tag in ((False, ""), (True, "reuse_")):
+            method = "fusion/gtsam" + (f" re-use {REUSE_RADIUS_M} m" if reuse else "")
+            for label, laps in (("short", 2), ("long", args.long_laps)):
+                seq = cached_sequence("seq1", args.seed, laps=laps)
+                r = _measure(seq, "fusion", "gtsam", reuse)
+                rows.append([f"seq1 {laps} laps", method, r["duration_s"], r["wall_s"],
+                             r["rtf"], r["peak_rss_mb"], r["nodes"], r["places"],
+                             r["mae_l_m"]])  # fmt: skip
+                for key in ("duration_s", "peak_rss_mb", "rtf", "places", "mae_l_m"):
+                    figures[f"{tag}{label}_{key}"] = r[key]
+            figures[f"{tag}memory_ratio_long_over_short"] = (
+                figures[f"{tag}long_peak_rss_mb"] / figures[f"{tag}short_peak_rss_mb"]
+            )
     print_table(
         "End-to-end pipeline (targets: RTF >= 10, memory independent of flight length)",
-        ["sequence", "method", "flight (s)", "wall (s)", "RTF", "peak RSS (MB)"],
+        [
+            "sequence",
+            "method",
+            "flight (s)",
+            "wall (s)",
+            "RTF",
+            "peak RSS (MB)",
+            "keyframes",
+            "places",
+            "MAE_L (m)",
+        ],  # fmt: skip
         rows,
     )
     if args.json:

@@ -122,6 +122,7 @@ def run_sequence(
             "wall_time_s": wall_s,
             "realtime_factor": rtf,
             "n_nodes": int(slam.backend.node_poses().shape[0]),
+            "n_places": int(getattr(slam.backend, "n_places", slam.backend.node_poses().shape[0])),
             "backend_time_s": slam.backend_time_s,
             "radar_updates": slam.n_radar_updates,
             "radar_updates_without_velocity": slam.n_radar_rejected,
@@ -194,6 +195,8 @@ def _write_outputs(
     if graph.ids.size:
         write_g2o(graph, out_dir / "graph.g2o")
     write_closures_csv(out_dir / "loop_closures.csv", slam.closure_log())
+    if hasattr(slam.backend, "place_reuses"):
+        write_place_reuse_csv(out_dir / "place_reuse.csv", slam.backend.place_reuses())
     slam.obstacle_map.export(out_dir / "obstacles.ply")
     similarity, step = similarity_for_plot(slam)
     with atomic_path(out_dir / "similarity.npy") as tmp:
@@ -201,6 +204,15 @@ def _write_outputs(
             np.save(fh, similarity)
     _write_json(out_dir / "run_info.json", info)
     return similarity, step
+
+
+def write_place_reuse_csv(path: Path, reuses: np.ndarray) -> None:
+    """Keyframes that re-used a place (``PLACE_REUSE_DTYPE`` columns)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(reuses.dtype.names)
+            writer.writerows(r.tolist() for r in reuses)
 
 
 def write_closures_csv(path: Path, decisions: list) -> None:
@@ -248,9 +260,14 @@ def _write_plots(
         world_segments,
         alignment=alignment,
     )
-    similarity, step = similarity  # as saved in similarity.npy
+    similarity, step = similarity  # as saved in similarity.npy: rows are the proposer's codes
+    rows = slam.proposer.node_ids  # (keyframes that re-used a place have no code)
     closures = [
-        dataclasses.replace(d, query=d.query // step, match=d.match // step)
+        dataclasses.replace(
+            d,
+            query=int(np.searchsorted(rows, d.query)) // step,
+            match=int(np.searchsorted(rows, d.match)) // step,
+        )
         for d in slam.closure_log()
     ]
     plots.plot_similarity_matrix(out_dir / "similarity.png", similarity, closures)

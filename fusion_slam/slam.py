@@ -224,14 +224,18 @@ class Slam:
         view = code if self._view is None else self._view(code)
         node = self.backend.add_keyframe(Keyframe(t_us, delta, np.asarray(cov), view, points))
         self._has_keyframe = True
-        self.obstacle_map.add_node(node, points)
         result.new_nodes.append(node)
-        if self.config.backend == "gtsam":
+        if not self.backend.keeps_keyframe(node):  # a re-used place: mapped and coded already
+            self.obstacle_map.add_node(node, np.zeros((0, 2)))
+        elif self.config.backend == "gtsam":
+            self.obstacle_map.add_node(node, points)
             proposals = self.proposer.add(node, t_us, code)
             if proposals:
                 self.backend.add_proposals(proposals)
-        elif self._view is None:  # RatSLAM matches views itself; keep codes for the plots
-            self.proposer.add(node, t_us, code, propose=False)
+        else:
+            self.obstacle_map.add_node(node, points)
+            if self._view is None:  # RatSLAM matches views itself; keep codes for the plots
+                self.proposer.add(node, t_us, code, propose=False)
         self.backend_time_s += time.perf_counter() - started
         log_all = self.backend.closure_log()
         result.decisions.extend(log_all[self._n_decisions :])

@@ -18,10 +18,11 @@ from fusion_slam.eval.metrics import (
     mae_m,
     nearest_l1,
     obstacle_mae_m,
+    place_reuse_metrics,
     sample_segments,
     trajectory_metrics,
 )
-from fusion_slam.graph.backend import ClosureDecision
+from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision
 from fusion_slam.types import POSE2_DTYPE, wrap_angle
 
 
@@ -207,3 +208,20 @@ def test_heading_factors_are_counted_and_checked_against_ground_truth():
     assert m["heading_factors"] == 3 and m["loop_closures_accepted"] == 0
     assert m["loop_closures_false"] == 0  # a heading factor is not a closure
     assert m["heading_yaw_error_median_deg"] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_place_reuses_are_checked_against_ground_truth():
+    """A re-use whose registered offset matches the ground-truth relative pose is true; one off
+    by 1.5 m is false (like a false loop closure)."""
+    gt = _loop_gt()
+    t = gt["t_us"]
+    rows = np.zeros(3, dtype=PLACE_REUSE_DTYPE)
+    for k, (now, place, shift) in enumerate([(2000, 5, 0.0), (2100, 100, 0.1), (2200, 200, 1.5)]):
+        a, b = gt[place], gt[now]
+        c, s = math.cos(a["yaw_rad"]), math.sin(a["yaw_rad"])
+        dx, dy = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
+        rows[k] = (t[now], place, t[place], c * dx + s * dy + shift, -s * dx + c * dy, 0.0)
+    m = place_reuse_metrics(rows, gt)
+    assert m["keyframes_reused"] == 3 and m["place_reuse_false"] == 1
+    assert m["place_reuse_error_median_m"] == pytest.approx(0.1, abs=1e-6)
+    assert place_reuse_metrics(rows, None) == {"keyframes_reused": 3}

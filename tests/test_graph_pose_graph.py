@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -77,9 +79,15 @@ def odometry(truth: np.ndarray, rng: np.random.Generator, yaw_bias: float = 0.00
     return rel
 
 
-def run(truth, rel, scans, config=None, proposals=(), forced=()):
-    """Feed a backend node by node; proposals/forced closures are added when the query exists."""
-    b = GtsamBackend(config or GraphConfig())
+def run(truth, rel, scans, config=None, proposals=(), forced=(), reuse=False):
+    """Feed a backend node by node; proposals/forced closures are added when the query exists.
+    Place re-use is off unless ``reuse`` (these tests address every keyframe as a place)."""
+    config = config or GraphConfig()
+    if reuse:  # a lap here takes 12 s of keyframes
+        config = dataclasses.replace(config, reuse_radius_m=0.5, reuse_min_age_s=10.0)
+    else:
+        config = dataclasses.replace(config, reuse_radius_m=0.0)
+    b = GtsamBackend(config)
     cov = np.diag(ODO_SIGMAS**2)
     by_query = {}
     for p in proposals:
@@ -90,6 +98,8 @@ def run(truth, rel, scans, config=None, proposals=(), forced=()):
     for k in range(truth.shape[0]):
         delta = np.zeros(3) if k == 0 else rel[k - 1]
         assert b.add_keyframe(Keyframe(k * 100_000, delta, cov, None, scans[k])) == k
+        if not b.keeps_keyframe(k):
+            continue
         if k in by_query:
             b.add_proposals(by_query[k])
         for m, r in forced_by_query.get(k, []):
@@ -291,3 +301,94 @@ def test_oldest_match_is_tried_first():
     log = b.closure_log()
     assert [(d.match, d.accepted) for d in log] == [(5, True), (20, False), (40, False)]
     assert log[1].reason == "node already closed"
+
+
+# -- place re-use on revisits ---------------------------------------------------------------------
+def test_revisits_reuse_places_after_a_closure(world):
+    """One closure on the second lap localises the graph; the keyframes after it re-use the first
+    lap's places (registered, within 0.3 m of the truth), and the estimate stays as good."""
+    truth, rel, scans, lap = world
+    n = truth.shape[0]
+    q = lap + 5
+    forced = [(q, 5, relative_pose(truth[5], truth[q]))]
+    with_reuse = run(truth, rel, scans, forced=forced, reuse=True)
+    without = run(truth, rel, scans, forced=forced)
+    n_reused = sum(not with_reuse.keeps_keyframe(k) for k in range(n))
+    print(f"{n} keyframes: {with_reuse.n_places} places, {n_reused} re-used")
+    assert with_reuse.n_places == n - n_reused
+    assert n_reused > 0.6 * (n - q)  # most of the second lap re-uses the first
+    assert with_reuse.node_poses().shape == (n, 3)
+    assert np.array_equal(with_reuse.node_times_us(), np.arange(n) * 100_000)
+    reuses = with_reuse.place_reuses()
+    assert reuses.shape == (n_reused,)
+    assert np.array_equal(reuses["place_t_us"], reuses["place"] * 100_000)
+    errors = []
+    for t_us, place_kf, _, dx, dy, dyaw in reuses:
+        k, p = int(t_us) // 100_000, int(place_kf)
+        assert with_reuse.keeps_keyframe(p) and p < lap
+        err = relative_pose(relative_pose(truth[p], truth[k]), np.array([dx, dy, dyaw]))
+        errors.append((np.hypot(err[0], err[1]), abs(err[2])))
+    errors = np.asarray(errors)
+    print(f"registered offsets vs truth: median {np.median(errors, 0)}, max {errors.max(0)}")
+    # (this test's odometry is far noisier than the EKF's: 0.6 deg per step)
+    assert np.median(errors[:, 0]) < 0.15 and errors[:, 0].max() < 0.5
+    assert errors[:, 1].max() < np.deg2rad(6)
+    reused = next(k for k in range(n) if not with_reuse.keeps_keyframe(k))
+    assert with_reuse.node_points(reused).shape == (0, 2)
+    with pytest.raises(GraphError, match="re-used a place"):
+        with_reuse.add_proposals([Proposal(reused, 3, 0.9)])
+    for b in (with_reuse, without):
+        b.finish()
+    local = in_first_frame(truth)
+    e_reuse, e_plain = ate(with_reuse.node_poses(), local), ate(without.node_poses(), local)
+    print(f"ATE with re-use {e_reuse:.3f} m, without {e_plain:.3f} m")
+    assert e_reuse <= 1.1 * e_plain + 0.02
+
+
+def test_no_reuse_without_localisation(world):
+    """Without a closure the drifted estimate is never trusted to re-use a place."""
+    truth, rel, scans, lap = world
+    b = run(truth, rel, scans, reuse=True)
+    assert b.n_places == truth.shape[0]
+    assert b.place_reuses().shape == (0,)
+
+
+def test_reuse_bounds_the_graph_over_laps():
+    """Four laps make about as many places as one and a half (the graph grows with the area),
+    and the estimate is no worse than the graph of every keyframe with the same closures."""
+    rng = np.random.default_rng(11)
+    truth = truth_loop(4.0)
+    scans = [scan(p, rng) for p in truth]
+    rel = odometry(truth, rng)
+    lap = lap_length(truth)
+    forced = [(q, q - lap, relative_pose(truth[q - lap], truth[q])) for q in range(lap, lap + 9, 4)]
+    b = run(truth, rel, scans, forced=forced, reuse=True)
+    plain = run(truth, rel, scans, forced=forced)
+    print(f"{truth.shape[0]} keyframes over 4 laps ({lap} per lap): {b.n_places} places")
+    assert b.n_places < 1.5 * lap
+    b.finish()
+    plain.finish()
+    local = in_first_frame(truth)
+    e_reuse, e_plain = ate(b.node_poses(), local), ate(plain.node_poses(), local)
+    print(f"ATE with re-use {e_reuse:.3f} m, without {e_plain:.3f} m")
+    assert e_reuse <= 1.1 * e_plain + 0.02
+
+
+def test_se2_covariance_composition_matches_monte_carlo():
+    """``compose_covariance`` is GTSAM's right-perturbation composition (checked by sampling)."""
+    import gtsam
+
+    from fusion_slam.graph.se2 import compose_covariance
+
+    rng = np.random.default_rng(5)
+    a, b = np.array([1.0, -0.5, 0.7]), np.array([0.4, 0.2, -0.3])
+    cov_a, cov_b = np.diag([0.02, 0.01, 0.004]), np.diag([0.005, 0.015, 0.002])
+    pa, pb = gtsam.Pose2(*a), gtsam.Pose2(*b)
+    mean = pa.compose(pb)
+    xi = []
+    for _ in range(20_000):
+        na = pa.retract(rng.multivariate_normal(np.zeros(3), cov_a))
+        nb = pb.retract(rng.multivariate_normal(np.zeros(3), cov_b))
+        xi.append(mean.localCoordinates(na.compose(nb)))
+    sampled = np.cov(np.asarray(xi).T)
+    np.testing.assert_allclose(compose_covariance(cov_a, b, cov_b), sampled, atol=1.5e-3)

@@ -62,6 +62,10 @@ def test_run_writes_every_output(short_seq1, tmp_path, backend):
     assert metrics["loop_closures_false"] == 0
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["complete"] is True and info["backend"] == backend
+    if backend == "gtsam":  # keyframes that re-used a place (none on a flight without revisits)
+        assert (tmp_path / "place_reuse.csv").is_file()
+        assert metrics["keyframes_reused"] == 0
+        assert info["n_places"] == info["n_nodes"] - metrics["keyframes_reused"]
 
 
 def test_results_do_not_depend_on_chunking(short_seq1):

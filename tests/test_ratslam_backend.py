@@ -14,7 +14,7 @@ from fusion_slam.config._base import ConfigError
 from fusion_slam.config.ratslam import RatSlamConfig, openratslam_defaults
 from fusion_slam.graph.backend import Backend, Keyframe, Proposal
 from fusion_slam.graph.ratslam import RatSlamBackend, RatSlamError, relax_pose_graph
-from fusion_slam.graph.ratslam.experience_map import compose
+from fusion_slam.graph.se2 import compose
 from fusion_slam.io.g2o import read_g2o, write_g2o
 
 

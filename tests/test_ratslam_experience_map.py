@@ -13,10 +13,9 @@ from fusion_slam.config._base import ConfigError
 from fusion_slam.graph.ratslam.experience_map import (
     Action,
     ExperienceMap,
-    _adjoint_of_inverse,
-    compose,
     select_action,
 )
+from fusion_slam.graph.se2 import adjoint_of_inverse, compose
 
 DIMS = np.array([21.0, 21.0, 36.0])
 
@@ -114,7 +113,7 @@ def test_iterate_closes_a_loop() -> None:
 def test_covariance_propagation_matches_gtsam_adjoint() -> None:
     delta = np.array([0.3, -0.2, 0.4])
     want = gtsam.Pose2(*delta).inverse().AdjointMap()
-    np.testing.assert_allclose(_adjoint_of_inverse(delta), want, atol=1e-12)
+    np.testing.assert_allclose(adjoint_of_inverse(delta), want, atol=1e-12)
     em = ExperienceMap()
     em.create_experience(0, np.zeros(3))
     q = np.diag([0.01, 0.02, 0.003])

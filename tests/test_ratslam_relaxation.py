@@ -11,13 +11,13 @@ import pytest
 from conftest import shared_file
 
 from fusion_slam.config._base import ConfigError
-from fusion_slam.graph.ratslam.experience_map import compose
 from fusion_slam.graph.ratslam.relaxation import (
     polar_links,
     relax_links,
     relax_pose_graph,
     sweep_order,
 )
+from fusion_slam.graph.se2 import compose
 from fusion_slam.io.g2o import EDGE_DTYPE, PoseGraph2D, read_g2o, write_g2o
 
 SIDE_STEPS = 10

@@ -61,6 +61,20 @@ class GraphConfig:
     # yaw-only factor with this sigma (0 = off). seq2 fusion MAE_L 1.25 -> 0.12 m (58 factors,
     # yaw error vs ground truth median 1.0 deg, p90 3.4 deg: the robust kernel takes the tail)
     heading_sigma_rad: float = 0.03
+    # keyframe re-use on revisits (graph/place_reuse.py, a reduced pose graph): while localised
+    # (a closure or re-use within the last reuse_track_nodes new nodes), a keyframe within
+    # reuse_radius_m / reuse_angle_deg of a node >= reuse_min_age_s old is ICP-registered to it
+    # (correction <= reuse_max_correction_m / _deg) and makes no new node: graph, map points and
+    # codes grow with the area flown instead of the flight time. reuse_radius_m = 0: off (the
+    # default: on seq2 re-use at 0.5 m raised fusion MAE_L 0.125 -> 0.172 m; on seq1 flown 24
+    # times it keeps 297 places for 3503 keyframes at MAE_L 0.051 m, see pipeline_speed.py)
+    reuse_radius_m: float = 0.0
+    reuse_angle_deg: float = 20.0
+    reuse_min_age_s: float = 120.0
+    reuse_track_nodes: int = 10
+    reuse_max_correction_m: float = 0.3
+    reuse_max_correction_deg: float = 5.0
+    reuse_icp_max_distance_m: float = 0.3  # localised: a tighter correspondence distance
     isam2_relinearize_threshold: float = 0.01
     isam2_relinearize_skip: int = 1
     isam2_extra_updates: int = 1  # extra iSAM2 update() calls after an accepted closure
@@ -101,8 +115,19 @@ class GraphConfig:
             loop_search_resolution_m=self.loop_search_resolution_m,
             loop_search_yaw_step_deg=self.loop_search_yaw_step_deg,
             loop_ambiguity_separation_m=self.loop_ambiguity_separation_m,
+            reuse_angle_deg=self.reuse_angle_deg,
+            reuse_max_correction_m=self.reuse_max_correction_m,
+            reuse_max_correction_deg=self.reuse_max_correction_deg,
+            reuse_icp_max_distance_m=self.reuse_icp_max_distance_m,
         )
-        for name in ("loop_search_window_m", "loop_search_yaw_deg", "heading_sigma_rad"):
+        for name in (
+            "loop_search_window_m",
+            "loop_search_yaw_deg",
+            "heading_sigma_rad",
+            "reuse_radius_m",
+            "reuse_min_age_s",
+            "reuse_track_nodes",
+        ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"graph.{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 < self.loop_max_ambiguity <= 1.0:

@@ -395,6 +395,33 @@ def loop_closure_metrics(
     return out
 
 
+def place_reuse_metrics(
+    reuses: np.ndarray, ground_truth: np.ndarray | None, distance_m: float = 1.0
+) -> dict:
+    """Keyframes that re-used a place (rows of ``PLACE_REUSE_DTYPE``) checked against ground
+    truth: ``keyframes_reused``, ``place_reuse_false`` (the registered offset is more than
+    ``distance_m`` from the ground-truth relative pose, like a false loop closure) and the
+    offset's position error median / p90 (m)."""
+    out: dict = {"keyframes_reused": int(np.asarray(reuses).size)}
+    if ground_truth is None or np.asarray(ground_truth).size == 0 or reuses.size == 0:
+        return out
+    gt = as_poses(ground_truth, "ground truth")
+    t0, t1 = int(gt["t_us"][0]), int(gt["t_us"][-1])
+    inside = (reuses["place_t_us"] >= t0) & (reuses["t_us"] <= t1)
+    r = reuses[inside]
+    if r.size == 0:
+        return out
+    a, b = interpolate_poses(gt, r["place_t_us"]), interpolate_poses(gt, r["t_us"])
+    c, s_ = np.cos(a["yaw_rad"]), np.sin(a["yaw_rad"])
+    dx, dy = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
+    gt_x, gt_y = c * dx + s_ * dy, -s_ * dx + c * dy  # ground truth in the place's frame
+    err = np.hypot(r["dx_m"] - gt_x, r["dy_m"] - gt_y)
+    out["place_reuse_false"] = int(np.count_nonzero(err > distance_m))
+    out["place_reuse_error_median_m"] = float(np.median(err))
+    out["place_reuse_error_p90_m"] = float(np.percentile(err, 90))
+    return out
+
+
 # -- everything ------------------------------------------------------------------------------------
 def _finite_or_none(value: float | None) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)

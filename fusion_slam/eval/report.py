@@ -5,6 +5,7 @@ A run folder (written by :mod:`fusion_slam.pipeline`) holds::
     trajectory.tum            node/keyframe estimate, TUM "t_s x y z qx qy qz qw" (z = 0)  required
     trajectory_odometry.tum   dense EKF odometry-only trajectory                          required
     loop_closures.csv         every proposal and its verdict (accepted as 0/1)           required
+    place_reuse.csv           keyframes that re-used a place (gtsam back-end)             optional
     run_info.json             realtime_factor, complete, sequence, modality, backend      required
     ground_truth.tum          when the sequence had ground truth                          optional
     obstacles.ply             Open3D obstacle cloud (z = 0), estimate frame               optional
@@ -29,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from fusion_slam import FusionSlamError
-from fusion_slam.eval.metrics import compute_metrics
-from fusion_slam.graph.backend import ClosureDecision
+from fusion_slam.eval.metrics import compute_metrics, place_reuse_metrics
+from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision
 from fusion_slam.io.atomic import atomic_path
 from fusion_slam.types import POSE2_DTYPE
 
@@ -130,6 +131,26 @@ def read_closures(path: str | Path) -> list[ClosureDecision]:
                 except (TypeError, ValueError) as exc:
                     raise EvaluationError(f"{path}:{lineno}: bad row ({exc})") from None
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise EvaluationError(f"cannot read {path}: {exc}") from None
+    return out
+
+
+def read_place_reuses(path: str | Path) -> np.ndarray:
+    """``place_reuse.csv`` -> ``PLACE_REUSE_DTYPE`` rows; :class:`EvaluationError` naming the
+    file when it is unreadable or lacks a column."""
+    path = Path(path)
+    names = PLACE_REUSE_DTYPE.names
+    try:
+        with open(path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in names if c not in (reader.fieldnames or ())]
+            if missing:
+                raise EvaluationError(f"{path}: missing columns {missing}")
+            rows = [tuple(row[c] for c in names) for row in reader]
+        out = np.zeros(len(rows), dtype=PLACE_REUSE_DTYPE)
+        for k, name in enumerate(names):
+            out[name] = [r[k] for r in rows]
+    except (OSError, UnicodeDecodeError, csv.Error, ValueError) as exc:
         raise EvaluationError(f"cannot read {path}: {exc}") from None
     return out
 
@@ -268,6 +289,8 @@ def evaluate_run(run_dir: str | Path, write: bool = True, **metric_options) -> d
     if not info.get("complete", True):
         log.warning("%s is an incomplete (interrupted) run", run_dir)
     rtf = info.get("realtime_factor")
+    reuse_path = run_dir / "place_reuse.csv"
+    reuses = read_place_reuses(reuse_path) if reuse_path.exists() else None
     metrics = compute_metrics(
         estimate,
         odometry,
@@ -279,6 +302,8 @@ def evaluate_run(run_dir: str | Path, write: bool = True, **metric_options) -> d
         realtime_factor=float(rtf) if isinstance(rtf, int | float) else None,
         **metric_options,
     )
+    if reuses is not None:
+        metrics.update(place_reuse_metrics(reuses, ground_truth))
     sequence = info.get("sequence")
     metrics["sequence_name"] = info.get("sequence_name") or (
         Path(str(sequence)).stem if sequence else None

@@ -453,6 +453,11 @@ class FrameLoopProposer:
     def __len__(self) -> int:
         return len(self._ids)
 
+    @property
+    def node_ids(self) -> np.ndarray:
+        """Node ids in the order they were added."""
+        return np.asarray(self._ids, dtype=np.int64)
+
     def add(self, node_id: int, t_us: int, frame: np.ndarray) -> list[Proposal]:
         """Describe and store node ``node_id``'s frame; return its proposals, best first."""
         if self._t_us and t_us < self._t_us[-1]:

@@ -5,8 +5,10 @@ The step function (``fusion_slam.slam``) calls, at every place-code sample (10 H
 
 1. ``backend.wants_keyframe(delta_xyyaw)`` with the EKF's pose relative to the last keyframe;
 2. if True: ``delta, cov = ekf.take_keyframe()`` and ``node = backend.add_keyframe(Keyframe(...))``;
-3. for the GTSAM back-end, the front-end's proposals for that node:
-   ``backend.add_proposals(proposals)`` (each is verified before it may enter the graph).
+3. if ``backend.keeps_keyframe(node)`` (a new place, not a re-use of one): the node's code goes to
+   the proposer and its points to the map; for the GTSAM back-end, the front-end's proposals for
+   that node: ``backend.add_proposals(proposals)`` (each is verified before it may enter the
+   graph).
 
 Frames: ``delta_xyyaw`` is the pose of the new keyframe expressed in the previous keyframe's body
 frame (x forward, y left, yaw CCW); ``points_xy_m`` are radar detections in the body frame of the
@@ -38,6 +40,18 @@ class Keyframe:
     delta_cov: np.ndarray
     code: np.ndarray | None
     points_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+PLACE_REUSE_DTYPE = np.dtype(
+    [
+        ("t_us", np.int64),  # the keyframe that re-used a place
+        ("place", np.int64),  # the keyframe id of that place
+        ("place_t_us", np.int64),
+        ("dx_m", np.float64),  # registered pose of the keyframe in the place's frame
+        ("dy_m", np.float64),
+        ("dyaw_rad", np.float64),
+    ]
+)
 
 
 @dataclass(frozen=True)
@@ -78,6 +92,10 @@ class Backend(Protocol):
 
     def add_keyframe(self, keyframe: Keyframe) -> int:
         """Add a keyframe, return its node id (0, 1, ... in order)."""
+
+    def keeps_keyframe(self, node: int) -> bool:
+        """True when keyframe ``node`` keeps its code and radar points (a new place); False when
+        it re-used a place already mapped (no code for the proposer, no points for the map)."""
 
     def add_proposals(self, proposals: list[Proposal]) -> None:
         """Verify and (if accepted) insert loop closures; may re-optimise."""

@@ -57,6 +57,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from fusion_slam import FusionSlamError
 from fusion_slam.config.odometry import OdometryConfig
 from fusion_slam.graph.radar_velocity import RadarVelocityEstimator, VelocityMeasurement
+from fusion_slam.graph.se2 import compose
 from fusion_slam.types import wrap_angle
 
 log = logging.getLogger(__name__)
@@ -284,14 +285,6 @@ def velocity_hx(x: np.ndarray) -> np.ndarray:
 def angle_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a - b`` with every component wrapped to (-pi, pi] (for yaw measurements)."""
     return np.asarray(wrap_angle(np.asarray(a, float) - np.asarray(b, float))).reshape(np.shape(a))
-
-
-def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """SE(2) composition ``a (+) b`` of (x, y, yaw) poses; yaw wrapped."""
-    c, s = np.cos(a[2]), np.sin(a[2])
-    return np.array(
-        [a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], wrap_angle(a[2] + b[2])]
-    )
 
 
 def check_covariance(cov: np.ndarray, what: str) -> np.ndarray:

@@ -183,9 +183,11 @@ class IcpLoopVerifier:
         dst_xy: np.ndarray,
         seed: np.ndarray,
         correction_gate_m: float | None = None,
+        correction_gate_rad: float | None = None,
     ) -> VerificationResult:
         """Register source points (query frame) onto target points (match frame) from ``seed``
-        (query pose in the match frame): correlative search when ``search_window_m`` > 0 (else a
+        (query pose in the match frame); the correction gates narrow ``max_correction_m`` /
+        ``_deg``. A correlative search runs first when ``search_window_m`` > 0 (else a
         coarse ICP pass at ``coarse_factor`` x the distance), then fine ICP. A registration that
         is good but whose *place* is ambiguous or outside the gate is returned ``heading_only``
         (when ``heading_only`` is on): its rotation is still a measurement of the relative
@@ -224,9 +226,11 @@ class IcpLoopVerifier:
         rel = matrix_pose(np.asarray(res.transformation))
         corr = relative_pose(seed, rel)
         n_inl = len(res.correspondence_set)
-        gate_m = self.max_correction_m
+        gate_m, gate_rad = self.max_correction_m, self.max_correction_rad
         if correction_gate_m is not None:
             gate_m = min(gate_m, correction_gate_m)
+        if correction_gate_rad is not None:
+            gate_rad = min(gate_rad, correction_gate_rad)
         out = dict(
             relative_xyyaw=rel,
             fitness=float(res.fitness),
@@ -246,7 +250,7 @@ class IcpLoopVerifier:
             return VerificationResult(
                 False, f"rmse {res.inlier_rmse:.3f} m > {self.max_rmse_m}", **out
             )
-        if out["correction_rad"] > self.max_correction_rad:
+        if out["correction_rad"] > gate_rad:
             deg = np.rad2deg(out["correction_rad"])
             return VerificationResult(False, f"correction {deg:.1f} deg too large", **out)
         if ambiguity > self.max_ambiguity:  # False for NaN (no search)

@@ -7,6 +7,13 @@ EKF covariance (``noiseModel.Gaussian.Covariance``); the first node has a prior 
 world frame is the first node's frame). Updates are incremental (iSAM2: ``update``,
 ``calculateEstimate``); :meth:`GtsamBackend.finish` runs a batch Levenberg-Marquardt pass.
 
+*Keyframes* (the protocol's nodes, ids 0, 1, ... in time order) are either *places* -- graph
+variables, which keep their code and radar points -- or, on a revisit while localised, re-uses of
+an existing place (``fusion_slam.graph.place_reuse``): such a keyframe is anchored to the place
+with its registered offset and adds one factor, no variable. A keyframe's pose is its place's
+pose (+) its offset; a place's own keyframe has a zero offset. Without re-use (``reuse_radius_m``
+= 0) every keyframe is a place.
+
 Every loop-closure proposal is verified geometrically (:class:`IcpLoopVerifier`) and logged with
 its verdict. A proposal rejected as a place but registered well enters as a yaw-only factor
 (``heading_only`` in the log: parallel aisles fix the relative heading, which is what gyro drift
@@ -26,8 +33,10 @@ import numpy as np
 
 from fusion_slam import FusionSlamError
 from fusion_slam.config.graph import GraphConfig
-from fusion_slam.graph.backend import ClosureDecision, Keyframe, Proposal
-from fusion_slam.graph.loop_verify import IcpLoopVerifier, VerificationResult
+from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision, Keyframe, Proposal
+from fusion_slam.graph.loop_verify import IcpLoopVerifier, VerificationResult, relative_pose, submap
+from fusion_slam.graph.place_reuse import PlaceReuse
+from fusion_slam.graph.se2 import compose, compose_covariance, inverse
 from fusion_slam.io.g2o import EDGE_DTYPE, PoseGraph2D
 from fusion_slam.types import wrap_angle
 
@@ -103,17 +112,33 @@ class GtsamBackend:
             c.robust_kernel_param,
             gtsam.noiseModel.Diagonal.Sigmas(self._heading_sigmas),
         )
-        self._last_closed_node = -(10**9)  # the last node given a loop factor
+        self._last_closed_node = -(10**9)  # the last place given a loop factor
         self._last_heading_node = -(10**9)  # ... and a heading factor
         self._node_angle_rad = math.radians(c.node_angle_deg)
         self._isam = self._new_isam()
         self._factors = gtsam.NonlinearFactorGraph()  # every factor, for the batch pass
         self._loop_factor_index: list[int] = []  # positions of loop factors in _factors
         self._loop_measurements: list[tuple[int, int, np.ndarray]] = []  # (query, match, rel)
+        # places (graph variables)
         self._estimate = np.zeros((0, 3))
         self._times: list[int] = []
+        self._place_keyframe: list[int] = []
         self._codes: list[np.ndarray | None] = []
         self._points: list[np.ndarray] = []
+        # keyframes: time, place, offset from the place (growing buffers)
+        self._n_kf = 0
+        self._kf_t_us = np.zeros(1024, dtype=np.int64)
+        self._kf_place = np.zeros(1024, dtype=np.int64)
+        self._kf_offset = np.zeros((1024, 3))
+        # tracking since the last keyframe's place (the anchor): the raw offset (odometry since
+        # the last registration, composed with it) that factors are built from, its covariance,
+        # and the covariance of the fused offset stored for the keyframe (see _try_reuse)
+        self._anchor_raw = np.zeros(3)
+        self._anchor_cov = np.zeros((3, 3))
+        self._track_cov = np.zeros((3, 3))
+        self._reuse = PlaceReuse(c)
+        self._track_left = 0  # new places left during which re-use is tried
+        self._reused: list[tuple[int, int, float, float, float]] = []  # (t_us, place, dx, dy, dyaw)
         self._edges: list[tuple] = []  # (i, j, dx, dy, dyaw, info) for g2o export
         self._log: list[ClosureDecision] = []
         self._closed: set[tuple[int, int]] = set()
@@ -132,7 +157,7 @@ class GtsamBackend:
         d = np.asarray(delta_xyyaw, dtype=np.float64).reshape(-1)
         if d.shape != (3,) or not np.all(np.isfinite(d)):
             raise GraphError(f"keyframe delta must be 3 finite numbers, got {d}")
-        if not self._times:
+        if not self._n_kf:
             return True
         return bool(
             math.hypot(d[0], d[1]) > self.config.node_distance_m
@@ -140,41 +165,131 @@ class GtsamBackend:
         )
 
     def add_keyframe(self, keyframe: Keyframe) -> int:
-        """Add a node with an odometry edge from the previous one; return its id (0, 1, ...).
+        """Add a keyframe; return its id (0, 1, ...). It becomes a new place with an odometry
+        edge from the last keyframe's place, or (on a registered revisit) re-uses a place.
 
-        The first node is the world origin (its delta is ignored) with a tight prior."""
+        The first keyframe is the world origin (its delta is ignored) with a tight prior."""
         delta = np.asarray(keyframe.delta_xyyaw, dtype=np.float64).reshape(-1)
         if delta.shape != (3,) or not np.all(np.isfinite(delta)):
             raise GraphError(f"keyframe delta_xyyaw must be 3 finite numbers, got {delta}")
         t_us = int(keyframe.t_us)
-        if self._times and t_us < self._times[-1]:
-            raise GraphError(f"keyframe time {t_us} us is before the last node ({self._times[-1]})")
+        if self._n_kf and t_us < self._kf_t_us[self._n_kf - 1]:
+            last = int(self._kf_t_us[self._n_kf - 1])
+            raise GraphError(f"keyframe time {t_us} us is before the last node ({last})")
         pts = np.asarray(keyframe.points_xy_m, dtype=np.float64).reshape(-1, 2)
         if not np.all(np.isfinite(pts)):
             raise GraphError(f"keyframe at {t_us} us has NaN radar points")
-        n = len(self._times)
-        factors = gtsam.NonlinearFactorGraph()
-        values = gtsam.Values()
-        if n == 0:
+        code = None if keyframe.code is None else np.asarray(keyframe.code)
+        if self._n_kf == 0:
+            factors = gtsam.NonlinearFactorGraph()
             factors.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(), self._prior_noise))
+            values = gtsam.Values()
             values.insert(X(0), gtsam.Pose2())
-            guess = np.zeros(3)
-        else:
-            cov = check_covariance(keyframe.delta_cov, f"odometry covariance of node {n}")
-            meas = gtsam.Pose2(*delta)
-            noise = gtsam.noiseModel.Gaussian.Covariance(cov)
-            factors.add(gtsam.BetweenFactorPose2(X(n - 1), X(n), meas, noise))
-            prev = gtsam.Pose2(*self._estimate[n - 1])
-            g = prev.compose(meas)
-            values.insert(X(n), g)
-            guess = np.array([g.x(), g.y(), g.theta()])
-            self._edges.append((n - 1, n, *delta, np.linalg.inv(cov)))
+            self._reuse.recent.add(delta, pts)
+            return self._new_place(t_us, code, pts, np.zeros(3), factors, values)
+        cov = check_covariance(keyframe.delta_cov, f"odometry covariance of node {self._n_kf}")
+        k = self._n_kf - 1
+        anchor = int(self._kf_place[k])
+        # the new keyframe in the anchor's frame: raw (for factors) and tracked (fused)
+        offset = compose(self._anchor_raw, delta)
+        offset_cov = compose_covariance(self._anchor_cov, delta, cov)
+        tracked = compose(self._kf_offset[k], delta)
+        tracked_cov = compose_covariance(self._track_cov, delta, cov)
+        self._reuse.recent.add(delta, pts)
+        reused = self._try_reuse(t_us, anchor, offset, offset_cov, tracked, tracked_cov)
+        if reused is not None:
+            return reused
+        factors = gtsam.NonlinearFactorGraph()
+        meas = gtsam.Pose2(*offset)
+        noise = gtsam.noiseModel.Gaussian.Covariance(offset_cov)
+        n = len(self._times)
+        factors.add(gtsam.BetweenFactorPose2(X(anchor), X(n), meas, noise))
+        g = gtsam.Pose2(*self._estimate[anchor]).compose(gtsam.Pose2(*tracked))
+        guess = np.array([g.x(), g.y(), g.theta()])
+        values = gtsam.Values()
+        values.insert(X(n), gtsam.Pose2(*guess))
+        self._edges.append((anchor, n, *offset, np.linalg.inv(offset_cov)))
+        self._track_left -= 1
+        return self._new_place(t_us, code, pts, guess, factors, values)
+
+    def _new_place(self, t_us, code, pts, guess, factors, values) -> int:
+        """Record a keyframe that is a new place (variable ``len(self._times)``)."""
+        n = len(self._times)
         self._times.append(t_us)
-        self._codes.append(None if keyframe.code is None else np.asarray(keyframe.code))
+        self._place_keyframe.append(self._n_kf)
+        self._codes.append(code)
         self._points.append(pts)
         self._estimate = np.vstack([self._estimate, guess])
+        self._anchor_raw = np.zeros(3)
+        self._anchor_cov = np.zeros((3, 3))
+        self._track_cov = np.zeros((3, 3))
         self._update(factors, values)
-        return n
+        return self._push_keyframe(t_us, n, np.zeros(3))
+
+    def _push_keyframe(self, t_us: int, place: int, offset: np.ndarray) -> int:
+        k = self._n_kf
+        if k == self._kf_t_us.size:
+            self._kf_t_us = np.concatenate([self._kf_t_us, np.zeros_like(self._kf_t_us)])
+            self._kf_place = np.concatenate([self._kf_place, np.zeros_like(self._kf_place)])
+            self._kf_offset = np.concatenate([self._kf_offset, np.zeros_like(self._kf_offset)])
+        self._kf_t_us[k], self._kf_place[k], self._kf_offset[k] = t_us, place, offset
+        self._n_kf += 1
+        return k
+
+    def _try_reuse(
+        self,
+        t_us: int,
+        anchor: int,
+        offset: np.ndarray,
+        offset_cov: np.ndarray,
+        tracked: np.ndarray,
+        tracked_cov: np.ndarray,
+    ) -> int | None:
+        """Re-use an old place for the new keyframe if registration confirms it (see
+        ``fusion_slam.graph.place_reuse``); its keyframe id, else None.
+
+        ``offset`` / ``offset_cov``: the keyframe in the anchor's frame from the raw chain (the
+        last registration and the odometry since), which the factor to the re-used place is
+        built from. ``tracked`` / ``tracked_cov``: the same from the fused track, which seeds the
+        registration; the keyframe's stored offset is the Kalman fusion of the tracked prediction
+        with the registration (consecutive registrations are 0.3 m of accurate odometry apart,
+        so the fused offset is far smoother than any single ICP result)."""
+        if not (self._reuse.enabled and self._track_left > 0):
+            return None
+        pose_now = compose(self._estimate[anchor], tracked)
+        times = np.asarray(self._times, dtype=np.int64)
+        place = self._reuse.candidate(self._estimate, times, t_us, pose_now)
+        if place is None:
+            return None
+        seed = relative_pose(self._estimate[place], pose_now)
+        dst = submap(place, self._estimate, self._points, self.config.submap_radius_nodes)
+        res = self._reuse.register(dst, seed, tracked_cov)
+        if not res.accepted:
+            log.debug("re-use of place %d rejected: %s", place, res.reason)
+            return None
+        rel = res.relative_xyyaw  # the keyframe in the place's frame, as registered
+        reg_cov = np.diag(self._loop_sigmas**2)
+        if place != anchor:
+            meas = compose(offset, inverse(rel))  # the place in the anchor's frame
+            cov = compose_covariance(offset_cov, inverse(rel), reg_cov)
+            noise = robust_noise(
+                self.config.robust_kernel,
+                self.config.robust_kernel_param,
+                gtsam.noiseModel.Gaussian.Covariance(cov),
+            )
+            factors = gtsam.NonlinearFactorGraph()
+            factors.add(gtsam.BetweenFactorPose2(X(anchor), X(place), gtsam.Pose2(*meas), noise))
+            self._edges.append((anchor, place, *meas, np.linalg.inv(cov)))
+            self._update(factors, gtsam.Values())
+        gain = tracked_cov @ np.linalg.inv(tracked_cov + reg_cov)
+        fused = compose(seed, gain @ relative_pose(seed, rel))
+        self._anchor_raw, self._anchor_cov = rel, reg_cov
+        self._track_cov = 0.5 * (
+            (np.eye(3) - gain) @ tracked_cov + ((np.eye(3) - gain) @ tracked_cov).T
+        )
+        self._track_left = self._reuse.track_nodes
+        self._reused.append((t_us, place, float(rel[0]), float(rel[1]), float(rel[2])))
+        return self._push_keyframe(t_us, place, fused)
 
     def add_proposals(self, proposals: list[Proposal]) -> None:
         """Verify every proposal (ICP on local submaps), log it, insert the accepted ones as
@@ -186,9 +301,10 @@ class GtsamBackend:
         proposals = sorted(proposals, key=lambda p: (p.query, p.match))
         factors = gtsam.NonlinearFactorGraph()
         closed_now: set[int] = set()
+        localise: list[tuple[int, int, np.ndarray]] = []
         spacing = self.config.loop_spacing_nodes
         for p in proposals:
-            q, m = self._check_pair(p.query, p.match)
+            q, m = self._check_pair(p.query, p.match)  # places
             if (q, m) in self._closed:
                 self._decide(p, VerificationResult(False, "duplicate", np.full(3, np.nan)))
                 continue
@@ -211,11 +327,21 @@ class GtsamBackend:
                 self._add_loop_factor(factors, q, m, res.relative_xyyaw)
                 closed_now.add(q)
                 self._last_closed_node = q
+                localise.append((q, m, res.relative_xyyaw))
             elif use_heading:
                 self._add_heading_factor(factors, q, m, float(res.relative_xyyaw[2]))
                 self._last_heading_node = q
         if factors.size():
             self._update(factors, gtsam.Values(), extra=self.config.isam2_extra_updates)
+        for q, m, rel in localise:
+            self._localise(q, m, rel)
+
+    def _localise(self, query: int, match: int, rel: np.ndarray) -> None:
+        """Start re-using places if the optimised graph agrees with the closure ``query`` ->
+        ``match`` (a closure the robust kernel switched off does not localise)."""
+        err = relative_pose(rel, relative_pose(self._estimate[match], self._estimate[query]))
+        if math.hypot(err[0], err[1]) < self.config.reuse_max_correction_m:
+            self._track_left = self._reuse.track_nodes
 
     def _correction_gate_m(self, query: int, match: int) -> float:
         """How far ICP may move the query from its current estimate relative to the match:
@@ -229,16 +355,42 @@ class GtsamBackend:
         return max(cfg.loop_min_gate_m, cfg.loop_gate_sigmas * float(np.sqrt(var)))
 
     def node_times_us(self) -> np.ndarray:
-        """(n,) node timestamps (µs)."""
-        return np.asarray(self._times, dtype=np.int64)
+        """(n,) keyframe timestamps (µs)."""
+        return self._kf_t_us[: self._n_kf].copy()
 
     def node_poses(self) -> np.ndarray:
-        """(n, 3) current x, y, yaw of every node (world = first node's frame)."""
-        return self._estimate.copy()
+        """(n, 3) current x, y, yaw of every keyframe (world = first node's frame): its place's
+        pose (+) its offset."""
+        n = self._n_kf
+        if n == 0:
+            return np.zeros((0, 3))
+        return compose(self._estimate[self._kf_place[:n]], self._kf_offset[:n])
+
+    def keeps_keyframe(self, node: int) -> bool:
+        """True when keyframe ``node`` is a place (keeps its code and radar points); False when it
+        re-used an existing place."""
+        return self._place_keyframe[int(self._kf_place[node])] == int(node)
 
     def closure_log(self) -> list[ClosureDecision]:
         """Every proposal seen so far with its verdict."""
         return list(self._log)
+
+    @property
+    def n_places(self) -> int:
+        """Graph variables (keyframes that are places)."""
+        return len(self._times)
+
+    def place_reuses(self) -> np.ndarray:
+        """Every keyframe that re-used a place (:data:`PLACE_REUSE_DTYPE`, time order)."""
+        out = np.zeros(len(self._reused), dtype=PLACE_REUSE_DTYPE)
+        if self._reused:
+            rows = np.asarray(self._reused, dtype=np.float64)
+            place_kf = np.asarray(self._place_keyframe)[rows[:, 1].astype(np.int64)]
+            out["t_us"] = [r[0] for r in self._reused]
+            out["place"] = place_kf
+            out["place_t_us"] = self._kf_t_us[place_kf]
+            out["dx_m"], out["dy_m"], out["dyaw_rad"] = rows[:, 2], rows[:, 3], rows[:, 4]
+        return out
 
     def finish(self) -> None:
         """Batch Levenberg-Marquardt over the whole graph from the iSAM2 estimate (GNC-TLS with
@@ -276,22 +428,26 @@ class GtsamBackend:
     ) -> None:
         """Insert a loop closure without verification (tests, external matchers):
         ``relative_xyyaw`` is the query's pose in the match's frame. Logged as accepted."""
-        q, m = self._check_pair(query, match)
+        q, m = self._check_pair(query, match)  # places
         rel = np.asarray(relative_xyyaw, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(rel)):
             raise GraphError("loop closure relative pose contains NaN")
-        self._decide(Proposal(q, m, score), VerificationResult(True, reason, rel))
+        self._decide(Proposal(int(query), int(match), score), VerificationResult(True, reason, rel))
         factors = gtsam.NonlinearFactorGraph()
         self._add_loop_factor(factors, q, m, rel)
         self._update(factors, gtsam.Values(), extra=self.config.isam2_extra_updates)
+        self._localise(q, m, rel)
 
     def node_codes(self) -> list[np.ndarray | None]:
-        """Place code of every node (None where the modality has none)."""
+        """Code of every place (None where the modality has none)."""
         return list(self._codes)
 
     def node_points(self, node: int) -> np.ndarray:
-        """Radar points (k, 2) of ``node`` in its body frame."""
-        return self._points[node].copy()
+        """Radar points (k, 2) of keyframe ``node`` in its body frame (none if it re-used a
+        place)."""
+        if not self.keeps_keyframe(node):
+            return np.zeros((0, 2))
+        return self._points[int(self._kf_place[node])].copy()
 
     def error(self) -> float:
         """GTSAM objective of the current estimate on every factor (0.5 * sum whitened^2)."""
@@ -313,14 +469,18 @@ class GtsamBackend:
 
     # -- internals -----------------------------------------------------------------------------
     def _check_pair(self, query: int, match: int) -> tuple[int, int]:
-        n = len(self._times)
+        """Keyframe ids -> place ids; :class:`GraphError` unless both exist, differ and are
+        places (the front-end only holds codes of places)."""
+        n = self._n_kf
         q, m = int(query), int(match)
         for name, v in (("query", q), ("match", m)):
             if not 0 <= v < n:
                 raise GraphError(f"loop closure {name} node {v} does not exist ({n} nodes)")
+            if not self.keeps_keyframe(v):
+                raise GraphError(f"loop closure {name} node {v} re-used a place: it has no code")
         if q == m:
             raise GraphError(f"loop closure joins node {q} to itself")
-        return q, m
+        return int(self._kf_place[q]), int(self._kf_place[m])
 
     def _decide(self, p: Proposal, res: VerificationResult, heading_used: bool = False) -> None:
         rel = res.relative_xyyaw
@@ -328,8 +488,8 @@ class GtsamBackend:
             ClosureDecision(
                 query=int(p.query),
                 match=int(p.match),
-                query_t_us=self._times[int(p.query)],
-                match_t_us=self._times[int(p.match)],
+                query_t_us=int(self._kf_t_us[int(p.query)]),
+                match_t_us=int(self._kf_t_us[int(p.match)]),
                 score=float(p.score),
                 accepted=bool(res.accepted),
                 reason=res.reason,

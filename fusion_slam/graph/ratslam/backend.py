@@ -34,7 +34,7 @@ from fusion_slam import FusionSlamError
 from fusion_slam.config._base import ConfigError
 from fusion_slam.config.ratslam import RatSlamConfig
 from fusion_slam.graph.backend import ClosureDecision, Keyframe, Proposal
-from fusion_slam.graph.ratslam.experience_map import Action, ExperienceMap, compose, select_action
+from fusion_slam.graph.ratslam.experience_map import Action, ExperienceMap, select_action
 from fusion_slam.graph.ratslam.local_view import (
     CosineMatcher,
     LocalViewCells,
@@ -44,19 +44,13 @@ from fusion_slam.graph.ratslam.local_view import (
 )
 from fusion_slam.graph.ratslam.pose_cells import PoseCellNetwork, ViewCellInjector
 from fusion_slam.graph.ratslam.relaxation import RelaxationResult
+from fusion_slam.graph.se2 import compose, inverse
 from fusion_slam.io.g2o import PoseGraph2D
 
 log = logging.getLogger(__name__)
 
 VIEW_KINDS = ("code", "profile")
 ACCEPT_REASON = "ratslam view+pose-cell match"
-
-
-def _inverse(pose: np.ndarray) -> np.ndarray:
-    """SE(2) inverse of (x, y, yaw)."""
-    x, y, th = pose
-    c, s = math.cos(th), math.sin(th)
-    return np.array([-c * x - s * y, s * x - c * y, -th])
 
 
 class RatSlamError(FusionSlamError):
@@ -166,6 +160,10 @@ class RatSlamBackend:
         self._points.append(points)
         return node
 
+    def keeps_keyframe(self, node: int) -> bool:
+        """Always True: every node keeps its points (RatSLAM re-uses experiences, not nodes)."""
+        return True
+
     def add_proposals(self, proposals: list[Proposal]) -> None:
         """Ignored: RatSLAM closes loops through its own view cells and pose cells, so the
         front-end's GTSAM-style proposals are neither verified nor logged."""
@@ -183,7 +181,7 @@ class RatSlamBackend:
         if n == 0:
             return np.zeros((0, 3))
         raw = compose(self.experiences.poses[self._anchor[:n]], self._offset[:n])
-        return compose(_inverse(raw[0]), raw)
+        return compose(inverse(raw[0]), raw)
 
     def closure_log(self) -> list[ClosureDecision]:
         """Experience-link loop closures (accepted) and view matches whose pose-cell location did
@@ -221,7 +219,7 @@ class RatSlamBackend:
         graph = self.experiences.to_pose_graph()
         if self._times:
             first = compose(self.experiences.poses[self._anchor[0]], self._offset[0])
-            graph.poses = compose(_inverse(first), graph.poses)
+            graph.poses = compose(inverse(first), graph.poses)
         return graph
 
     def to_pose_graph(self) -> PoseGraph2D:

@@ -32,8 +32,8 @@ from fusion_slam.graph.ratslam.relaxation import (
     relax_links,
     sweep_order,
 )
+from fusion_slam.graph.se2 import adjoint_of_inverse, compose
 from fusion_slam.io.g2o import EDGE_DTYPE, PoseGraph2D
-from fusion_slam.types import wrap_angle
 
 log = logging.getLogger(__name__)
 
@@ -97,29 +97,6 @@ def select_action(
     if nearest_delta < delta_pc_threshold:
         return ActionChoice(Action.CREATE_EDGE, nearest, nearest, nearest_delta)
     return ActionChoice(Action.CREATE_NODE, -1, nearest, nearest_delta)
-
-
-def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """SE(2) a (+) b for poses (x, y, yaw); broadcasts over leading axes."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    return np.stack(
-        [
-            a[..., 0] + c * b[..., 0] - s * b[..., 1],
-            a[..., 1] + s * b[..., 0] + c * b[..., 1],
-            wrap_angle(a[..., 2] + b[..., 2]),
-        ],
-        axis=-1,
-    )
-
-
-def _adjoint_of_inverse(delta: np.ndarray) -> np.ndarray:
-    """GTSAM's Pose2 AdjointMap of delta^-1 (local coordinates x, y, theta)."""
-    x, y, th = delta
-    c, s = math.cos(th), math.sin(th)
-    ix, iy = -c * x - s * y, s * x - c * y  # translation of the inverse
-    return np.array([[c, s, iy], [-s, c, -ix], [0.0, 0.0, 1.0]])
 
 
 class ExperienceMap:
@@ -196,7 +173,7 @@ class ExperienceMap:
         """Accumulate a relative motion (x forward, y left, yaw CCW, in the robot's frame)."""
         delta = np.asarray(delta_xyyaw, dtype=np.float64)
         if delta_cov is not None:
-            adj = _adjoint_of_inverse(delta)
+            adj = adjoint_of_inverse(delta)
             self.offset_cov = adj @ self.offset_cov @ adj.T + np.asarray(
                 delta_cov, dtype=np.float64
             )

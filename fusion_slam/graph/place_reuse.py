@@ -1,0 +1,123 @@
+"""Keyframe re-use on revisits: the graph grows with the area flown, not with flight time.
+
+A reduced pose graph (Johannsson, Kaess, Fallon and Leonard, "Temporally scalable visual SLAM
+using a reduced pose graph", ICRA 2013). While the back-end is *localised* -- an accepted loop
+closure or a re-use happened within the last ``reuse_track_nodes`` new nodes -- a new keyframe
+whose estimated pose lies within ``reuse_radius_m`` and ``reuse_angle_deg`` of a node at least
+``reuse_min_age_s`` old is registered against that node's radar submap: fine Open3D ICP from the
+current estimate, with the loop verifier's fitness / RMSE / inlier tests and a correction of at
+most ``reuse_max_correction_m`` / ``reuse_max_correction_deg``. On success no node is created:
+the keyframe is anchored to the existing node with the registered offset, and one factor joins the
+previous anchor to that node (the odometry since the anchor composed with the registration).
+Its radar points and place code are dropped: the place is mapped already.
+
+Poses and covariances follow GTSAM's Pose2 (``fusion_slam.graph.se2``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from fusion_slam.config.graph import GraphConfig
+from fusion_slam.graph.loop_verify import (
+    IcpLoopVerifier,
+    VerificationResult,
+    relative_pose,
+    transform_points,
+)
+from fusion_slam.graph.se2 import compose
+
+_MAX_CORRECTION_DEG = 10.0  # re-use never turns a keyframe further than this from the estimate
+
+
+class RecentScans:
+    """Radar points of the last ``size`` keyframes, chained by their odometry deltas, so that a
+    source cloud in the newest keyframe's frame is available whether or not they made nodes."""
+
+    def __init__(self, size: int):
+        self._items: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=max(1, int(size)))
+        self._pose = np.zeros(3)  # newest keyframe in the odometry frame of the chain
+
+    def add(self, delta_xyyaw: np.ndarray, points_xy_m: np.ndarray) -> None:
+        """Append a keyframe ``delta_xyyaw`` from the previous one, with its body-frame points."""
+        self._pose = compose(self._pose, delta_xyyaw) if self._items else np.zeros(3)
+        self._items.append((self._pose.copy(), points_xy_m))
+
+    def cloud(self) -> np.ndarray:
+        """All points (k, 2) in the newest keyframe's frame."""
+        if not self._items:
+            return np.zeros((0, 2))
+        parts = [
+            transform_points(pts, relative_pose(self._pose, pose))
+            for pose, pts in self._items
+            if pts.shape[0]
+        ]
+        return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+
+class PlaceReuse:
+    """Which existing node a keyframe re-uses, and the registration that confirms it."""
+
+    def __init__(self, config: GraphConfig):
+        c = config
+        self.radius_m = float(c.reuse_radius_m)
+        self.angle_rad = math.radians(c.reuse_angle_deg)
+        self.min_age_us = int(round(c.reuse_min_age_s * 1e6))
+        self.track_nodes = int(c.reuse_track_nodes)
+        self.min_correction_m = float(c.reuse_max_correction_m)
+        self.min_correction_rad = math.radians(c.reuse_max_correction_deg)
+        self.verifier = IcpLoopVerifier(
+            max_distance_m=c.reuse_icp_max_distance_m,
+            min_fitness=c.icp_min_fitness,
+            max_rmse_m=c.icp_max_rmse_m,
+            min_inliers=c.icp_min_inliers,
+            submap_radius_nodes=c.submap_radius_nodes,
+            max_correction_m=c.loop_min_gate_m,
+            max_correction_deg=_MAX_CORRECTION_DEG,
+            max_iterations=c.icp_max_iterations,
+            coarse_factor=1.0,  # the estimate is localised: fine ICP only
+            voxel_m=c.icp_voxel_m,
+            max_separation_m=c.reuse_radius_m + c.loop_min_gate_m,
+        )
+        self.recent = RecentScans(2 * c.submap_radius_nodes + 1)
+
+    @property
+    def enabled(self) -> bool:
+        return self.radius_m > 0 and self.track_nodes > 0
+
+    def candidate(
+        self, poses: np.ndarray, node_t_us: np.ndarray, t_us: int, pose_now: np.ndarray
+    ) -> int | None:
+        """The nearest node (index into ``poses`` (n, 3)) within the radius and angle of
+        ``pose_now`` and at least ``reuse_min_age_s`` older than ``t_us``; None if there is none."""
+        old = int(np.searchsorted(node_t_us, int(t_us) - self.min_age_us, side="right"))
+        if old == 0:
+            return None
+        d = np.hypot(poses[:old, 0] - pose_now[0], poses[:old, 1] - pose_now[1])
+        dyaw = np.abs(np.angle(np.exp(1j * (poses[:old, 2] - pose_now[2]))))
+        d[(d > self.radius_m) | (dyaw > self.angle_rad)] = np.inf
+        best = int(np.argmin(d))
+        return best if np.isfinite(d[best]) else None
+
+    def register(
+        self, node_submap_xy: np.ndarray, seed_xyyaw: np.ndarray, seed_cov: np.ndarray
+    ) -> VerificationResult:
+        """Register the recent keyframes' cloud onto a node's submap from ``seed_xyyaw`` (the new
+        keyframe's estimated pose in the node's frame, covariance ``seed_cov``). The correction
+        may reach 3 sigma of ``seed_cov``, at least ``reuse_max_correction_m`` / ``_deg`` and at
+        most ``loop_min_gate_m`` / 10 deg."""
+        src = self.recent.cloud()
+        if min(src.shape[0], node_submap_xy.shape[0]) < self.verifier.min_inliers:
+            return VerificationResult(False, "too few points", np.asarray(seed_xyyaw))
+        cov = np.asarray(seed_cov)
+        gate_m = max(self.min_correction_m, 3.0 * math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)))
+        gate_rad = max(self.min_correction_rad, 3.0 * math.sqrt(max(cov[2, 2], 0.0)))
+        return self.verifier.register(
+            src, node_submap_xy, np.asarray(seed_xyyaw), gate_m, correction_gate_rad=gate_rad
+        )
+
+
+__all__ = ["PlaceReuse", "RecentScans"]
