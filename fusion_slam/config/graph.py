@@ -64,7 +64,8 @@ class GraphConfig:
     # keyframe re-use on revisits (graph/place_reuse.py, a reduced pose graph): while localised
     # (a closure or re-use within the last reuse_track_nodes new nodes), a keyframe within
     # reuse_radius_m / reuse_angle_deg of a node >= reuse_min_age_s old is ICP-registered to it
-    # (correction <= reuse_max_correction_m / _deg) and makes no new node: graph, map points and
+    # (correction within 3 sigma of the tracked pose, at least reuse_max_correction_m / _deg)
+    # and makes no new node: graph, map points and
     # codes grow with the area flown instead of the flight time. reuse_radius_m = 0: off (the
     # default: on seq2 re-use at 0.5 m raised fusion MAE_L 0.125 -> 0.172 m; on seq1 flown 24
     # times it keeps 297 places for 3503 keyframes at MAE_L 0.051 m, see pipeline_speed.py)

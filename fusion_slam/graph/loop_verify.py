@@ -134,9 +134,10 @@ class IcpLoopVerifier:
         self.heading_only = heading_only
 
     @classmethod
-    def from_config(cls, config: GraphConfig) -> IcpLoopVerifier:
-        """Verifier with the ``icp_*`` / submap / correction settings of ``config``."""
-        return cls(
+    def from_config(cls, config: GraphConfig, **overrides) -> IcpLoopVerifier:
+        """Verifier with the ``icp_*`` / submap / correction settings of ``config``; keyword
+        ``overrides`` replace single settings (constructor names)."""
+        settings = dict(
             max_distance_m=config.icp_max_distance_m,
             min_fitness=config.icp_min_fitness,
             max_rmse_m=config.icp_max_rmse_m,
@@ -156,6 +157,7 @@ class IcpLoopVerifier:
             ambiguity_separation_m=config.loop_ambiguity_separation_m,
             heading_only=config.heading_sigma_rad > 0,
         )
+        return cls(**{**settings, **overrides})
 
     def verify(
         self,

@@ -29,6 +29,7 @@ from fusion_slam.graph.loop_verify import (
     transform_points,
 )
 from fusion_slam.graph.se2 import compose
+from fusion_slam.types import wrap_angle
 
 _MAX_CORRECTION_DEG = 10.0  # re-use never turns a keyframe further than this from the estimate
 
@@ -69,18 +70,15 @@ class PlaceReuse:
         self.track_nodes = int(c.reuse_track_nodes)
         self.min_correction_m = float(c.reuse_max_correction_m)
         self.min_correction_rad = math.radians(c.reuse_max_correction_deg)
-        self.verifier = IcpLoopVerifier(
+        self.verifier = IcpLoopVerifier.from_config(
+            c,
             max_distance_m=c.reuse_icp_max_distance_m,
-            min_fitness=c.icp_min_fitness,
-            max_rmse_m=c.icp_max_rmse_m,
-            min_inliers=c.icp_min_inliers,
-            submap_radius_nodes=c.submap_radius_nodes,
             max_correction_m=c.loop_min_gate_m,
             max_correction_deg=_MAX_CORRECTION_DEG,
-            max_iterations=c.icp_max_iterations,
             coarse_factor=1.0,  # the estimate is localised: fine ICP only
-            voxel_m=c.icp_voxel_m,
             max_separation_m=c.reuse_radius_m + c.loop_min_gate_m,
+            search_window_m=0.0,
+            heading_only=False,
         )
         self.recent = RecentScans(2 * c.submap_radius_nodes + 1)
 
@@ -97,7 +95,7 @@ class PlaceReuse:
         if old == 0:
             return None
         d = np.hypot(poses[:old, 0] - pose_now[0], poses[:old, 1] - pose_now[1])
-        dyaw = np.abs(np.angle(np.exp(1j * (poses[:old, 2] - pose_now[2]))))
+        dyaw = np.abs(wrap_angle(poses[:old, 2] - pose_now[2]))
         d[(d > self.radius_m) | (dyaw > self.angle_rad)] = np.inf
         best = int(np.argmin(d))
         return best if np.isfinite(d[best]) else None

@@ -138,7 +138,7 @@ class GtsamBackend:
         self._track_cov = np.zeros((3, 3))
         self._reuse = PlaceReuse(c)
         self._track_left = 0  # new places left during which re-use is tried
-        self._reused: list[tuple[int, int, float, float, float]] = []  # (t_us, place, dx, dy, dyaw)
+        self._reused: list[tuple] = []  # PLACE_REUSE_DTYPE rows
         self._edges: list[tuple] = []  # (i, j, dx, dy, dyaw, info) for g2o export
         self._log: list[ClosureDecision] = []
         self._closed: set[tuple[int, int]] = set()
@@ -284,11 +284,11 @@ class GtsamBackend:
         gain = tracked_cov @ np.linalg.inv(tracked_cov + reg_cov)
         fused = compose(seed, gain @ relative_pose(seed, rel))
         self._anchor_raw, self._anchor_cov = rel, reg_cov
-        self._track_cov = 0.5 * (
-            (np.eye(3) - gain) @ tracked_cov + ((np.eye(3) - gain) @ tracked_cov).T
-        )
+        posterior = (np.eye(3) - gain) @ tracked_cov
+        self._track_cov = 0.5 * (posterior + posterior.T)
         self._track_left = self._reuse.track_nodes
-        self._reused.append((t_us, place, float(rel[0]), float(rel[1]), float(rel[2])))
+        place_kf = self._place_keyframe[place]
+        self._reused.append((t_us, place_kf, int(self._kf_t_us[place_kf]), *map(float, rel)))
         return self._push_keyframe(t_us, place, fused)
 
     def add_proposals(self, proposals: list[Proposal]) -> None:
@@ -382,15 +382,7 @@ class GtsamBackend:
 
     def place_reuses(self) -> np.ndarray:
         """Every keyframe that re-used a place (:data:`PLACE_REUSE_DTYPE`, time order)."""
-        out = np.zeros(len(self._reused), dtype=PLACE_REUSE_DTYPE)
-        if self._reused:
-            rows = np.asarray(self._reused, dtype=np.float64)
-            place_kf = np.asarray(self._place_keyframe)[rows[:, 1].astype(np.int64)]
-            out["t_us"] = [r[0] for r in self._reused]
-            out["place"] = place_kf
-            out["place_t_us"] = self._kf_t_us[place_kf]
-            out["dx_m"], out["dy_m"], out["dyaw_rad"] = rows[:, 2], rows[:, 3], rows[:, 4]
-        return out
+        return np.array(self._reused, dtype=PLACE_REUSE_DTYPE)
 
     def finish(self) -> None:
         """Batch Levenberg-Marquardt over the whole graph from the iSAM2 estimate (GNC-TLS with
