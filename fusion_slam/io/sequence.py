@@ -32,6 +32,7 @@ import h5py
 import numpy as np
 
 from fusion_slam import FusionSlamError
+from fusion_slam.io.blocks import NO_CHUNK_CACHE, BlockColumn
 from fusion_slam.types import (
     EVENT_DTYPE,
     POSE2_DTYPE,
@@ -311,7 +312,9 @@ class SequenceSummary:
 
 
 class SequenceReader:
-    """Read a sequence file; small streams are loaded, events are streamed by time window."""
+    """Read a sequence file; small streams are loaded, events, radar detections, IMU samples and
+    gray frames are streamed by time window through :class:`BlockColumn` (each compressed chunk
+    is decompressed once while reading forward; memory does not grow with the file)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -320,7 +323,7 @@ class SequenceReader:
         if not self.path.is_file():
             raise SequenceFormatError(f"not a file: {self.path}")
         try:
-            self._file = h5py.File(self.path, "r")
+            self._file = h5py.File(self.path, "r", **NO_CHUNK_CACHE)
         except OSError as exc:
             raise SequenceFormatError(
                 f"{self.path} is not a readable HDF5 sequence (truncated or another format): {exc}"
@@ -351,7 +354,7 @@ class SequenceReader:
             extra=json.loads(f.attrs.get("extra", "{}")),
         )
         ev = f["events"]
-        self._ev = {n: ev[n] for n in EVENT_DTYPE.names}
+        self._ev = {n: BlockColumn(ev[n]) for n in EVENT_DTYPE.names}
         self.n_events = int(self._ev["t_us"].shape[0])
         self._ev_index = ev["index"][()] if "index" in ev else np.zeros(0, np.int64)
         self._ev_t0 = int(ev.attrs.get("t0_us", 0))
@@ -359,7 +362,7 @@ class SequenceReader:
         rd = f["radar"]
         self.radar_frame_t_us = rd["frame_t_us"][()]
         self.radar_frame_offsets = rd["frame_offsets"][()]
-        self._det = {n: rd[n] for n in _DET_FIELDS}
+        self._det = {n: BlockColumn(rd[n]) for n in _DET_FIELDS}
         if self.radar_frame_offsets.shape[0] != self.radar_frame_t_us.shape[0] + 1 or (
             self.radar_frame_offsets[-1] != self._det["x_m"].shape[0]
         ):
@@ -367,12 +370,13 @@ class SequenceReader:
         _check_sorted("radar frame", self.radar_frame_t_us, None)
         imu = f["imu"]
         self.imu_t_us = imu["t_us"][()]
-        self._gyro = imu["gyro_rad_s"]
-        self._accel = imu["accel_m_s2"] if "accel_m_s2" in imu else None
+        self._gyro = BlockColumn(imu["gyro_rad_s"])
+        self._accel = BlockColumn(imu["accel_m_s2"]) if "accel_m_s2" in imu else None
         _check_sorted("imu", self.imu_t_us, None)
         self.has_ground_truth = "ground_truth" in f and f["ground_truth/t_us"].shape[0] > 0
         self.has_frames = "frames" in f and f["frames/t_us"].shape[0] > 0
         self.frame_t_us = f["frames/t_us"][()] if self.has_frames else np.zeros(0, np.int64)
+        self._images = BlockColumn(f["frames/images"]) if self.has_frames else None
 
     # -- whole streams -------------------------------------------------------------------------
     def time_range_us(self) -> tuple[int, int]:
@@ -405,8 +409,9 @@ class SequenceReader:
 
     def read_imu(self) -> ImuSamples:
         """All IMU samples (loaded: about 40 bytes per sample)."""
-        accel = self._accel[()] if self._accel is not None else None
-        return ImuSamples(self.imu_t_us, self._gyro[()], accel)
+        imu = self._file["imu"]
+        accel = imu["accel_m_s2"][()] if self._accel is not None else None
+        return ImuSamples(self.imu_t_us, imu["gyro_rad_s"][()], accel)
 
     def radar_frame(self, index: int) -> RadarFrame:
         """Radar frame ``index``."""
@@ -467,7 +472,7 @@ class SequenceReader:
         gray = None
         if self.has_frames:
             j0, j1 = (int(v) for v in np.searchsorted(self.frame_t_us, [t0, t1], side="left"))
-            gray = GrayFrames(self.frame_t_us[j0:j1], self._file["frames/images"][j0:j1])
+            gray = GrayFrames(self.frame_t_us[j0:j1], self._images[j0:j1])
         return SensorChunk(t0, t1, self.read_events(t0, t1), frames, imu, gt[g0:g1], gray)
 
     def summary(self) -> SequenceSummary:
