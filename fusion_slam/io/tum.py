@@ -12,6 +12,7 @@ x, y and the yaw of the pose's x axis about the world z axis, ``atan2(R[1, 0], R
 from __future__ import annotations
 
 import logging
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +30,12 @@ class TrajectoryFormatError(ConversionError):
 
 
 def _read_rows(path: Path) -> tuple[np.ndarray, bool]:
-    """The file's data lines as an (n, 8) string array, and whether it is comma separated."""
-    rows: list[list[str]] = []
+    """The file's data lines parsed line by line into compact buffers (a 30-minute 100 Hz ground
+    truth is 158k lines; no per-cell strings are kept): t_us (n,) int64 and the other 7 columns
+    (n, 7) float64. Comma-separated files have integer times in ns, TUM files in s; a time with
+    a decimal point (or an exponent) is in seconds."""
+    ints, seconds, values = array("q"), array("d"), array("d")
+    all_int = True
     csv = None
     with path.open("r", encoding="utf-8") as fh:
         for line_no, line in enumerate(fh, 1):
@@ -44,26 +49,34 @@ def _read_rows(path: Path) -> tuple[np.ndarray, bool]:
                 raise ValueError(
                     f"line {line_no} has {len(cells)} columns, expected 8 (t x y z qx qy qz qw)"
                 )
-            rows.append(cells)
-    if not rows:
+            try:
+                if all_int and cells[0].lstrip("-").isdigit():
+                    ints.append(int(cells[0]))
+                else:
+                    all_int = False
+                seconds.append(float(cells[0]))
+                values.extend(float(c) for c in cells[1:])
+            except (ValueError, OverflowError):
+                raise ValueError(f"line {line_no} has a value that is not a number") from None
+    if not seconds:
         raise TrajectoryFormatError(f"trajectory {path} holds no poses")
-    return np.array(rows, dtype=str), bool(csv)
+    table = np.frombuffer(values, dtype=np.float64).reshape(-1, 7)
+    if all_int:
+        t_us = _integer_times_to_us(np.frombuffer(ints, dtype=np.int64), 1e-9 if csv else 1.0)
+    else:
+        t = np.frombuffer(seconds, dtype=np.float64)
+        if not np.all(np.isfinite(t)):
+            raise ValueError("NaN or infinite timestamps")
+        t_us = np.rint(t * 1e6).astype(np.int64)
+    return t_us, table
 
 
-def _times_to_us(texts: np.ndarray, integer_unit_s: float) -> np.ndarray:
-    """Time strings -> int64 µs. Integers are in ``integer_unit_s`` seconds; decimals in s."""
-    texts = np.char.strip(texts.astype(str))
-    digits = np.char.isdigit(np.char.lstrip(texts, "-"))
-    if digits.all():
-        values = texts.astype(np.int64)
-        per_us = round(1e-6 / integer_unit_s)
-        if per_us >= 1:  # e.g. nanoseconds: 1000 per microsecond
-            return (values + per_us // 2) // per_us
-        return values * round(integer_unit_s * 1e6)
-    seconds = texts.astype(np.float64)
-    if not np.all(np.isfinite(seconds)):
-        raise ValueError("NaN or infinite timestamps")
-    return np.rint(seconds * 1e6).astype(np.int64)
+def _integer_times_to_us(values: np.ndarray, integer_unit_s: float) -> np.ndarray:
+    """Integer times in ``integer_unit_s`` seconds -> int64 µs (rounded)."""
+    per_us = round(1e-6 / integer_unit_s)
+    if per_us >= 1:  # e.g. nanoseconds: 1000 per microsecond
+        return (values + per_us // 2) // per_us
+    return values * round(integer_unit_s * 1e6)
 
 
 def read_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -76,15 +89,13 @@ def read_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarra
     if not path.is_file():
         raise TrajectoryFormatError(f"trajectory file not found: {path}")
     try:
-        cells, csv = _read_rows(path)
-        table = cells.astype(np.float64)
-        t_us = _times_to_us(cells[:, 0], 1e-9 if csv else 1.0)
+        t_us, table = _read_rows(path)
     except (OSError, UnicodeDecodeError) as exc:
         raise TrajectoryFormatError(f"cannot read trajectory {path}: {exc}") from None
     except ValueError as exc:
         raise TrajectoryFormatError(f"trajectory {path} is malformed: {exc}") from None
-    xyz, quat = table[:, 1:4], table[:, 4:8]
-    bad = ~np.isfinite(table[:, 1:]).all(axis=1)
+    xyz, quat = table[:, 0:3], table[:, 3:7]
+    bad = ~np.isfinite(table).all(axis=1)
     if bad.any():
         raise TrajectoryFormatError(
             f"trajectory {path}: NaN or infinite values in pose {int(np.argmax(bad)) + 1}"
