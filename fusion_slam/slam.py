@@ -225,17 +225,15 @@ class Slam:
         node = self.backend.add_keyframe(Keyframe(t_us, delta, np.asarray(cov), view, points))
         self._has_keyframe = True
         result.new_nodes.append(node)
-        if not self.backend.keeps_keyframe(node):  # a re-used place: mapped and coded already
-            self.obstacle_map.add_node(node, np.zeros((0, 2)))
-        elif self.config.backend == "gtsam":
-            self.obstacle_map.add_node(node, points)
-            proposals = self.proposer.add(node, t_us, code)
+        reused = not self.backend.keeps_keyframe(node)  # a re-used place: mapped already
+        self.obstacle_map.add_node(node, np.zeros((0, 2)) if reused else points)
+        if self.config.backend == "gtsam":
+            # a re-used keyframe still proposes (its place may meet another aisle's heading)
+            proposals = self.proposer.add(node, t_us, code, store=not reused)
             if proposals:
                 self.backend.add_proposals(proposals)
-        else:
-            self.obstacle_map.add_node(node, points)
-            if self._view is None:  # RatSLAM matches views itself; keep codes for the plots
-                self.proposer.add(node, t_us, code, propose=False)
+        elif self._view is None:  # RatSLAM matches views itself; keep codes for the plots
+            self.proposer.add(node, t_us, code, propose=False)
         self.backend_time_s += time.perf_counter() - started
         log_all = self.backend.closure_log()
         result.decisions.extend(log_all[self._n_decisions :])

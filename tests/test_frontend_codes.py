@@ -92,6 +92,14 @@ def test_top_k_best_first() -> None:
     assert [p.match for p in got] == [3, 0]
     assert got[0].score == pytest.approx(np.cos(0.05))
     assert all(p.query == 9 for p in got)
+    # store=False proposes the same and keeps nothing (a keyframe that re-used a place)
+    dry = [(p.match, p.score) for p in prop.add(10, 11, query, store=False)]
+    assert (
+        dry
+        == [(p.match, p.score) for p in prop.add(11, 11, query)]
+        == [(9, 1.0), (3, got[0].score)]
+    )
+    assert list(prop.node_ids) == [0, 1, 2, 3, 4, 9, 11]
 
 
 def test_incremental_equals_brute_force() -> None:

@@ -335,8 +335,15 @@ def test_revisits_reuse_places_after_a_closure(world):
     assert errors[:, 1].max() < np.deg2rad(6)
     reused = next(k for k in range(n) if not with_reuse.keeps_keyframe(k))
     assert with_reuse.node_points(reused).shape == (0, 2)
-    with pytest.raises(GraphError, match="re-used a place"):
-        with_reuse.add_proposals([Proposal(reused, 3, 0.9)])
+    with pytest.raises(GraphError, match="re-used a place"):  # a match must hold a code
+        with_reuse.add_proposals([Proposal(n - 1, reused, 0.9)])
+    # a re-used keyframe may still propose; against its own place it is logged, not verified
+    first = reuses[0]
+    query = int(np.searchsorted(with_reuse.node_times_us(), first["t_us"]))
+    n_log = len(with_reuse.closure_log())
+    with_reuse.add_proposals([Proposal(query, int(first["place"]), 0.9)])
+    decision = with_reuse.closure_log()[n_log]
+    assert not decision.accepted and decision.reason == "re-used place"
     for b in (with_reuse, without):
         b.finish()
     local = in_first_frame(truth)

@@ -68,10 +68,11 @@ class LoopProposer:
         return self._codes[: self._n] @ unit
 
     def add(
-        self, node_id: int, t_us: int, code: np.ndarray, propose: bool = True
+        self, node_id: int, t_us: int, code: np.ndarray, propose: bool = True, store: bool = True
     ) -> list[Proposal]:
         """Store ``code`` of ``node_id`` at ``t_us`` and return its proposals (best first);
-        ``propose=False`` only stores it (for a back-end that matches views itself)."""
+        ``propose=False`` only stores it (for a back-end that matches views itself),
+        ``store=False`` only proposes (a keyframe that re-used a place: it is mapped already)."""
         code = np.asarray(code, dtype=np.float64).ravel()
         if self._codes is not None and code.size != self._codes.shape[1]:
             raise FrontendError(f"code size {code.size} != {self._codes.shape[1]} of earlier codes")
@@ -90,6 +91,8 @@ class LoopProposer:
                     proposals = [
                         Proposal(int(node_id), int(self._nodes[j]), float(sims[j])) for j in order
                     ]
+        if not store:
+            return proposals
         self._grow(code.size)
         self._codes[self._n] = _unit(code, code.size)
         self._t_us[self._n] = int(t_us)

@@ -47,13 +47,14 @@ class RecentScans:
         self._pose = compose(self._pose, delta_xyyaw) if self._items else np.zeros(3)
         self._items.append((self._pose.copy(), points_xy_m))
 
-    def cloud(self) -> np.ndarray:
-        """All points (k, 2) in the newest keyframe's frame."""
-        if not self._items:
+    def cloud(self, last: int | None = None) -> np.ndarray:
+        """The points (k, 2) of all (or the ``last``) keyframes in the newest keyframe's frame."""
+        items = list(self._items)[-last:] if last else self._items
+        if not items:
             return np.zeros((0, 2))
         parts = [
             transform_points(pts, relative_pose(self._pose, pose))
-            for pose, pts in self._items
+            for pose, pts in items
             if pts.shape[0]
         ]
         return np.concatenate(parts) if parts else np.zeros((0, 2))

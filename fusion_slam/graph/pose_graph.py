@@ -24,6 +24,7 @@ default; measured on M3500 with 100 random false closures, plain L2, Huber and C
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -112,7 +113,7 @@ class GtsamBackend:
             c.robust_kernel_param,
             gtsam.noiseModel.Diagonal.Sigmas(self._heading_sigmas),
         )
-        self._last_closed_node = -(10**9)  # the last place given a loop factor
+        self._last_closed_node = -(10**9)  # the last keyframe whose place got a loop factor
         self._last_heading_node = -(10**9)  # ... and a heading factor
         self._node_angle_rad = math.radians(c.node_angle_deg)
         self._isam = self._new_isam()
@@ -303,8 +304,13 @@ class GtsamBackend:
         closed_now: set[int] = set()
         localise: list[tuple[int, int, np.ndarray]] = []
         spacing = self.config.loop_spacing_nodes
+        radius = self.config.submap_radius_nodes
         for p in proposals:
             q, m = self._check_pair(p.query, p.match)  # places
+            k = int(p.query)  # spacing counts keyframes: a re-used keyframe's place is old
+            if not self.keeps_keyframe(k) and abs(q - m) <= radius:  # its own place's submap
+                self._decide(p, VerificationResult(False, "re-used place", np.full(3, np.nan)))
+                continue
             if (q, m) in self._closed:
                 self._decide(p, VerificationResult(False, "duplicate", np.full(3, np.nan)))
                 continue
@@ -313,28 +319,46 @@ class GtsamBackend:
                     p, VerificationResult(False, "node already closed", np.full(3, np.nan))
                 )
                 continue
-            if 0 < q - self._last_closed_node < spacing:  # a closure a moment ago holds
-                reason = f"closed {q - self._last_closed_node} nodes ago"
+            if 0 < k - self._last_closed_node < spacing:  # a closure a moment ago holds
+                reason = f"closed {k - self._last_closed_node} nodes ago"
                 self._decide(p, VerificationResult(False, reason, np.full(3, np.nan)))
                 continue
             gate_m = self._correction_gate_m(q, m)
-            res = self.verifier.verify(q, m, self._estimate, self._points, gate_m)
+            res = self._verify(k, q, m, gate_m)
             # (the spacing also keeps a node to one heading factor)
-            use_heading = res.heading_only and q - self._last_heading_node >= spacing
+            use_heading = res.heading_only and k - self._last_heading_node >= spacing
             self._decide(p, res, heading_used=use_heading)
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
             if res.accepted:
                 self._add_loop_factor(factors, q, m, res.relative_xyyaw)
                 closed_now.add(q)
-                self._last_closed_node = q
+                self._last_closed_node = k
                 localise.append((q, m, res.relative_xyyaw))
             elif use_heading:
                 self._add_heading_factor(factors, q, m, float(res.relative_xyyaw[2]))
-                self._last_heading_node = q
+                self._last_heading_node = k
         if factors.size():
             self._update(factors, gtsam.Values(), extra=self.config.isam2_extra_updates)
         for q, m, rel in localise:
             self._localise(q, m, rel)
+
+    def _verify(self, keyframe: int, query: int, match: int, gate_m: float) -> VerificationResult:
+        """Verify keyframe ``keyframe`` (place ``query``) against place ``match``. A keyframe that
+        re-used a place registers its own recent scans (the same keyframes a new place's submap
+        would hold; the old place's scans are another lap's) and the result is moved into its
+        place's frame."""
+        if self.keeps_keyframe(keyframe) or keyframe != self._n_kf - 1:
+            return self.verifier.verify(query, match, self._estimate, self._points, gate_m)
+        offset = self._kf_offset[keyframe]
+        seed = relative_pose(self._estimate[match], compose(self._estimate[query], offset))
+        radius = self.config.submap_radius_nodes
+        src = self._reuse.recent.cloud(last=radius + 1)  # what a new place's submap holds
+        dst = submap(match, self._estimate, self._points, radius)
+        if min(src.shape[0], dst.shape[0]) < self.verifier.min_inliers:
+            reason = f"too few points ({src.shape[0]} / {dst.shape[0]})"
+            return VerificationResult(False, reason, seed)
+        res = self.verifier.register(src, dst, seed, gate_m)
+        return dataclasses.replace(res, relative_xyyaw=compose(res.relative_xyyaw, inverse(offset)))
 
     def _localise(self, query: int, match: int, rel: np.ndarray) -> None:
         """Start re-using places if the optimised graph agrees with the closure ``query`` ->
@@ -461,15 +485,16 @@ class GtsamBackend:
 
     # -- internals -----------------------------------------------------------------------------
     def _check_pair(self, query: int, match: int) -> tuple[int, int]:
-        """Keyframe ids -> place ids; :class:`GraphError` unless both exist, differ and are
-        places (the front-end only holds codes of places)."""
+        """Keyframe ids -> place ids; :class:`GraphError` unless both exist and differ and the
+        match is a place (the front-end holds codes of places only; a query that re-used a
+        place stands for that place)."""
         n = self._n_kf
         q, m = int(query), int(match)
         for name, v in (("query", q), ("match", m)):
             if not 0 <= v < n:
                 raise GraphError(f"loop closure {name} node {v} does not exist ({n} nodes)")
-            if not self.keeps_keyframe(v):
-                raise GraphError(f"loop closure {name} node {v} re-used a place: it has no code")
+        if not self.keeps_keyframe(m):
+            raise GraphError(f"loop closure match node {m} re-used a place: it has no code")
         if q == m:
             raise GraphError(f"loop closure joins node {q} to itself")
         return int(self._kf_place[q]), int(self._kf_place[m])
