@@ -166,7 +166,8 @@ class Slam:
             pose_tolerance_rad=g.map_pose_tolerance_rad,
         )
         self._pending_points: list[np.ndarray] = []  # in the last keyframe's frame
-        self._odometry: list[tuple[int, float, float, float]] = []
+        self._odometry = np.zeros(4096, dtype=POSE2_DTYPE)  # dense EKF poses, doubling buffer
+        self._n_odometry = 0
         self._n_decisions = 0
         self._has_keyframe = False
         self.n_radar_updates = 0
@@ -203,8 +204,10 @@ class Slam:
         self.n_radar_updates += 1
         if measurement is None:
             self.n_radar_rejected += 1
-        x, y, yaw = (float(v) for v in self.ekf.pose_xyyaw)
-        self._odometry.append((t_us, x, y, yaw))
+        if self._n_odometry == self._odometry.size:
+            self._odometry = np.concatenate([self._odometry, np.zeros_like(self._odometry)])
+        self._odometry[self._n_odometry] = (t_us, *(float(v) for v in self.ekf.pose_xyyaw))
+        self._n_odometry += 1
         points = _body_points_xy(detections, self.radar_to_body)
         if points.shape[0] and self._has_keyframe:
             delta = np.asarray(self.ekf.delta_since_keyframe(), dtype=np.float64)
@@ -263,12 +266,7 @@ class Slam:
 
     def odometry_trajectory(self) -> np.ndarray:
         """Dense EKF (odometry-only) poses at every radar frame, :data:`POSE2_DTYPE`."""
-        out = np.zeros(len(self._odometry), dtype=POSE2_DTYPE)
-        if self._odometry:
-            arr = np.asarray(self._odometry)
-            out["t_us"] = arr[:, 0].astype(np.int64)
-            out["x_m"], out["y_m"], out["yaw_rad"] = arr[:, 1], arr[:, 2], arr[:, 3]
-        return out
+        return self._odometry[: self._n_odometry].copy()
 
     def closure_log(self) -> list[ClosureDecision]:
         """Every proposal with its verdict."""

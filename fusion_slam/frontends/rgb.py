@@ -458,8 +458,9 @@ class FrameLoopProposer:
         """Node ids in the order they were added."""
         return np.asarray(self._ids, dtype=np.int64)
 
-    def add(self, node_id: int, t_us: int, frame: np.ndarray) -> list[Proposal]:
-        """Describe and store node ``node_id``'s frame; return its proposals, best first."""
+    def add(self, node_id: int, t_us: int, frame: np.ndarray, store: bool = True) -> list[Proposal]:
+        """Describe and store node ``node_id``'s frame; return its proposals, best first
+        (``store=False`` only proposes: a keyframe that re-used a place)."""
         if self._t_us and t_us < self._t_us[-1]:
             raise RgbError(f"node times must not decrease: {t_us} after {self._t_us[-1]}")
         code = self.descriptor.describe(frame)
@@ -471,11 +472,14 @@ class FrameLoopProposer:
             sims = np.asarray(
                 self.descriptor.similarities(code, [self._codes[k] for k in old]), dtype=np.float64
             )
-            for k, s in zip(old, sims):
-                self._scores[(int(node_id), self._ids[k])] = float(s)
+            if store:
+                for k, s in zip(old, sims):
+                    self._scores[(int(node_id), self._ids[k])] = float(s)
             good = np.flatnonzero(sims >= self.threshold)
             order = good[np.argsort(-sims[good], kind="stable")][: self.top_k]
             proposals = [Proposal(int(node_id), self._ids[old[k]], float(sims[k])) for k in order]
+        if not store:
+            return proposals
         self._ids.append(int(node_id))
         self._t_us.append(int(t_us))
         self._codes.append(code)

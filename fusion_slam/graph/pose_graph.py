@@ -143,6 +143,7 @@ class GtsamBackend:
         self._edges: list[tuple] = []  # (i, j, dx, dy, dyaw, info) for g2o export
         self._log: list[ClosureDecision] = []
         self._closed: set[tuple[int, int]] = set()
+        self._ties: dict[int, list[int]] = {}  # place -> places it has loop / heading factors to
         self.update_latencies_s: list[float] = []
 
     def _new_isam(self) -> gtsam.ISAM2:
@@ -308,9 +309,15 @@ class GtsamBackend:
         for p in proposals:
             q, m = self._check_pair(p.query, p.match)  # places
             k = int(p.query)  # spacing counts keyframes: a re-used keyframe's place is old
-            if not self.keeps_keyframe(k) and abs(q - m) <= radius:  # its own place's submap
-                self._decide(p, VerificationResult(False, "re-used place", np.full(3, np.nan)))
-                continue
+            if not self.keeps_keyframe(k):  # a re-used place: only a region it is not tied to
+                if abs(q - m) <= radius:  # its own place's submap
+                    reason = "re-used place"
+                    self._decide(p, VerificationResult(False, reason, np.full(3, np.nan)))
+                    continue
+                if any(abs(t - m) <= radius for t in self._ties.get(q, ())):
+                    reason = "re-used place already tied there"
+                    self._decide(p, VerificationResult(False, reason, np.full(3, np.nan)))
+                    continue
             if (q, m) in self._closed:
                 self._decide(p, VerificationResult(False, "duplicate", np.full(3, np.nan)))
                 continue
@@ -329,6 +336,8 @@ class GtsamBackend:
             use_heading = res.heading_only and k - self._last_heading_node >= spacing
             self._decide(p, res, heading_used=use_heading)
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
+            if res.accepted or use_heading:
+                self._ties.setdefault(q, []).append(m)
             if res.accepted:
                 self._add_loop_factor(factors, q, m, res.relative_xyyaw)
                 closed_now.add(q)
