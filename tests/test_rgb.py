@@ -152,7 +152,7 @@ def test_profile_proposer_excludes_recent_frames_and_ranks():
     assert sim.shape == (8, 8) and sim[6, 1] == pytest.approx(props_score(proposer, 6, 1))
     # store=False proposes without keeping the frame (a keyframe that re-used a place)
     dry = proposer.add(8, 30_000_000, _view(pano, 252, noise=3.0), store=False)
-    assert dry and dry[0].match == 1 and len(proposer) == 8
+    assert {p.match for p in dry} == {1, 6} and len(proposer) == 8
     assert np.isnan(sim[1, 2])  # never compared: too close in time
     with pytest.raises(RgbError):
         proposer.add(8, 0, _view(pano, 0))
