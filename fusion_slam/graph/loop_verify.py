@@ -173,10 +173,6 @@ class IcpLoopVerifier:
         seed = relative_pose(poses[match], poses[query])
         src = submap(query, poses, points, self.submap_radius_nodes)
         dst = submap(match, poses, points, self.submap_radius_nodes)
-        if min(src.shape[0], dst.shape[0]) < self.min_inliers:
-            return VerificationResult(
-                False, f"too few points ({src.shape[0]} / {dst.shape[0]})", seed
-            )
         return self.register(src, dst, seed, correction_gate_m)
 
     def register(
@@ -193,8 +189,13 @@ class IcpLoopVerifier:
         coarse ICP pass at ``coarse_factor`` x the distance), then fine ICP. A registration that
         is good but whose *place* is ambiguous or outside the gate is returned ``heading_only``
         (when ``heading_only`` is on): its rotation is still a measurement of the relative
-        heading, since the places it confuses are parallel."""
+        heading, since the places it confuses are parallel. Fewer than ``min_inliers`` points
+        on either side: rejected before registration."""
         import open3d as o3d
+
+        if min(src_xy.shape[0], dst_xy.shape[0]) < self.min_inliers:
+            reason = f"too few points ({src_xy.shape[0]} / {dst_xy.shape[0]})"
+            return VerificationResult(False, reason, np.asarray(seed))
 
         reg = o3d.pipelines.registration
         src, dst = _cloud(src_xy, self.voxel_m), _cloud(dst_xy, self.voxel_m)

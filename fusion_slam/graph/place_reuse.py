@@ -109,8 +109,6 @@ class PlaceReuse:
         may reach 3 sigma of ``seed_cov``, at least ``reuse_max_correction_m`` / ``_deg`` and at
         most ``loop_min_gate_m`` / 10 deg."""
         src = self.recent.cloud()
-        if min(src.shape[0], node_submap_xy.shape[0]) < self.verifier.min_inliers:
-            return VerificationResult(False, "too few points", np.asarray(seed_xyyaw))
         cov = np.asarray(seed_cov)
         gate_m = max(self.min_correction_m, 3.0 * math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)))
         gate_rad = max(self.min_correction_rad, 3.0 * math.sqrt(max(cov[2, 2], 0.0)))

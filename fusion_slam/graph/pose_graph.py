@@ -363,9 +363,6 @@ class GtsamBackend:
         radius = self.config.submap_radius_nodes
         src = self._reuse.recent.cloud(last=radius + 1)  # what a new place's submap holds
         dst = submap(match, self._estimate, self._points, radius)
-        if min(src.shape[0], dst.shape[0]) < self.verifier.min_inliers:
-            reason = f"too few points ({src.shape[0]} / {dst.shape[0]})"
-            return VerificationResult(False, reason, seed)
         res = self.verifier.register(src, dst, seed, gate_m)
         return dataclasses.replace(res, relative_xyyaw=compose(res.relative_xyyaw, inverse(offset)))
 
