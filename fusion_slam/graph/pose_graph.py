@@ -305,30 +305,12 @@ class GtsamBackend:
         closed_now: set[int] = set()
         localise: list[tuple[int, int, np.ndarray]] = []
         spacing = self.config.loop_spacing_nodes
-        radius = self.config.submap_radius_nodes
         for p in proposals:
             q, m = self._check_pair(p.query, p.match)  # places
             k = int(p.query)  # spacing counts keyframes: a re-used keyframe's place is old
-            if not self.keeps_keyframe(k):  # a re-used place: only a region it is not tied to
-                if abs(q - m) <= radius:  # its own place's submap
-                    reason = "re-used place"
-                    self._decide(p, VerificationResult(False, reason, np.full(3, np.nan)))
-                    continue
-                if any(abs(t - m) <= radius for t in self._ties.get(q, ())):
-                    reason = "re-used place already tied there"
-                    self._decide(p, VerificationResult(False, reason, np.full(3, np.nan)))
-                    continue
-            if (q, m) in self._closed:
-                self._decide(p, VerificationResult(False, "duplicate", np.full(3, np.nan)))
-                continue
-            if q in closed_now:  # one verified closure per node is enough
-                self._decide(
-                    p, VerificationResult(False, "node already closed", np.full(3, np.nan))
-                )
-                continue
-            if 0 < k - self._last_closed_node < spacing:  # a closure a moment ago holds
-                reason = f"closed {k - self._last_closed_node} nodes ago"
-                self._decide(p, VerificationResult(False, reason, np.full(3, np.nan)))
+            skip = self._skip_reason(k, q, m, closed_now)
+            if skip is not None:
+                self._decide(p, VerificationResult(False, skip, np.full(3, np.nan)))
                 continue
             gate_m = self._correction_gate_m(q, m)
             res = self._verify(k, q, m, gate_m)
@@ -350,6 +332,26 @@ class GtsamBackend:
             self._update(factors, gtsam.Values(), extra=self.config.isam2_extra_updates)
         for q, m, rel in localise:
             self._localise(q, m, rel)
+
+    def _skip_reason(
+        self, keyframe: int, query: int, match: int, closed_now: set[int]
+    ) -> str | None:
+        """Why the proposal of ``keyframe`` (place ``query``) for place ``match`` is not verified;
+        None when it should be."""
+        radius = self.config.submap_radius_nodes
+        if not self.keeps_keyframe(keyframe):  # a re-used place: only a region it is not tied to
+            if abs(query - match) <= radius:  # its own place's submap
+                return "re-used place"
+            if any(abs(t - match) <= radius for t in self._ties.get(query, ())):
+                return "re-used place already tied there"
+        if (query, match) in self._closed:
+            return "duplicate"
+        if query in closed_now:  # one verified closure per node is enough
+            return "node already closed"
+        since = keyframe - self._last_closed_node
+        if 0 < since < self.config.loop_spacing_nodes:  # a closure a moment ago holds
+            return f"closed {since} nodes ago"
+        return None
 
     def _verify(self, keyframe: int, query: int, match: int, gate_m: float) -> VerificationResult:
         """Verify keyframe ``keyframe`` (place ``query``) against place ``match``. A keyframe that
