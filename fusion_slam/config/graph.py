@@ -67,8 +67,9 @@ class GraphConfig:
     # (correction within 3 sigma of the tracked pose, at least reuse_max_correction_m / _deg)
     # and makes no new node: graph, map points and
     # codes grow with the area flown instead of the flight time. reuse_radius_m = 0: off (the
-    # default: on seq2 re-use at 0.5 m raised fusion MAE_L 0.125 -> 0.172 m; on seq1 flown 24
-    # times it keeps 297 places for 3503 keyframes at MAE_L 0.051 m, see pipeline_speed.py)
+    # default: re-use at 0.5 m raises fusion MAE_L on seq2 0.125 -> 0.144 m, on seq3 0.119 ->
+    # 0.164 m; on seq1 flown 24 times it keeps 297 places for 3503 keyframes at MAE_L 0.055 m
+    # and peaks at 545 MB instead of 736 MB, see pipeline_speed.py)
     reuse_radius_m: float = 0.0
     reuse_angle_deg: float = 20.0
     reuse_min_age_s: float = 120.0

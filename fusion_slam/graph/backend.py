@@ -5,10 +5,10 @@ The step function (``fusion_slam.slam``) calls, at every place-code sample (10 H
 
 1. ``backend.wants_keyframe(delta_xyyaw)`` with the EKF's pose relative to the last keyframe;
 2. if True: ``delta, cov = ekf.take_keyframe()`` and ``node = backend.add_keyframe(Keyframe(...))``;
-3. if ``backend.keeps_keyframe(node)`` (a new place, not a re-use of one): the node's code goes to
+3. if ``backend.keeps_keyframe(node)`` (a new place, not a re-use of one), the node's code goes to
    the proposer and its points to the map; for the GTSAM back-end, the front-end's proposals for
-   that node: ``backend.add_proposals(proposals)`` (each is verified before it may enter the
-   graph).
+   that node -- also for a keyframe that re-used a place, whose code is matched but not stored --
+   go to ``backend.add_proposals(proposals)`` (each is verified before it may enter the graph).
 
 Frames: ``delta_xyyaw`` is the pose of the new keyframe expressed in the previous keyframe's body
 frame (x forward, y left, yaw CCW); ``points_xy_m`` are radar detections in the body frame of the

@@ -29,7 +29,7 @@ class TrajectoryFormatError(ConversionError):
     """A trajectory file is missing, malformed, has NaN or goes back in time."""
 
 
-def _read_rows(path: Path) -> tuple[np.ndarray, bool]:
+def _read_rows(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """The file's data lines parsed line by line into compact buffers (a 30-minute 100 Hz ground
     truth is 158k lines; no per-cell strings are kept): t_us (n,) int64 and the other 7 columns
     (n, 7) float64. Comma-separated files have integer times in ns, TUM files in s; a time with
