@@ -18,6 +18,13 @@ the ground-truth positions are closer than 1 m and the yaws differ by less than 
   ``p_at_r50`` the best precision at recall >= 0.5.
 - Operating point: the configured ``theta`` of the modality and ``top_k``: precision of all
   proposals and recall of the codes with a true revisit that got at least one true proposal.
+
+Input reference (rows ``input-dvs``, ``input-radar``, ``input-fusion``): the spikes the ensembles
+receive, summed over the same 100 ms windows (the DVS grid pooled 5 x 5 to 13 x 17 per polarity to
+keep it small), scaled on line like the codes and proposed the same way. It shows how much of a
+miss is the sensors' aliasing (the warehouse's aisles look alike to the raw input too) and how
+much the SNN codes lose (for example on revisits of the first seconds, while the dictionaries are
+still learning).
 """
 
 from __future__ import annotations
@@ -38,23 +45,79 @@ from fusion_slam.config.frontend import FrontendConfig  # noqa: E402
 MODALITY_SLICES = {"dvs": slice(0, 128), "radar": slice(128, 192), "fusion": slice(0, 192)}
 GT_DISTANCE_M = 1.0
 GT_YAW_DEG = 30.0
+INPUT_POOL_PX = 5  # the DVS input reference pools 65 x 86 to 13 x 17
 
 
-def fusion_codes(path: Path, config: FrontendConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Codes (n, 192), their times (µs) and the ground-truth poses at those times."""
+class InputTap:
+    """Wraps an ensemble's ``run``: sums its input spikes per code window (window == period)."""
+
+    def __init__(self, ensemble, period_bins: int) -> None:
+        self.run_ensemble = ensemble.run
+        self.n_inputs = ensemble.n_inputs
+        self.period_bins = period_bins
+        self.bins_seen = 0
+        self.windows: dict[int, np.ndarray] = {}
+        ensemble.run = self.run
+
+    def run(self, indptr: np.ndarray, indices: np.ndarray, learning: bool | None = None):
+        n_bins = len(indptr) - 1
+        window = (np.arange(n_bins) + self.bins_seen) // self.period_bins
+        per_spike = np.repeat(window, np.diff(indptr))
+        for w in np.unique(window):
+            row = self.windows.setdefault(int(w), np.zeros(self.n_inputs, dtype=np.float32))
+            np.add.at(row, indices[per_spike == w], 1.0)
+        self.bins_seen += n_bins
+        return self.run_ensemble(indptr, indices, learning)
+
+    def rows(self, n_codes: int) -> np.ndarray:
+        """(n_codes, n_inputs): input spikes of the window that code i averages."""
+        out = np.zeros((n_codes, self.n_inputs), dtype=np.float32)
+        for w, row in self.windows.items():
+            if w < n_codes:
+                out[w] = row
+        return out
+
+
+def _pool(rows: np.ndarray, grid: tuple[int, int], k: int) -> np.ndarray:
+    n_r, n_c = grid[0] // k, grid[1] // k
+    x = rows.reshape(len(rows), grid[0], grid[1])[:, : n_r * k, : n_c * k]
+    return x.reshape(len(rows), n_r, k, n_c, k).sum(axis=(2, 4)).reshape(len(rows), -1)
+
+
+def fusion_codes(
+    path: Path, config: FrontendConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Codes (n, 192), their times (µs), the ground-truth poses at those times, and the input
+    reference (n, dvs+ | dvs- | radar): input spikes per code window, the DVS pooled."""
     from fusion_slam.frontends.frontend import SnnFrontend
     from fusion_slam.io.sequence import SequenceReader
 
+    if config.window_bins != config.code_period_bins:
+        raise SystemExit("the input reference needs average_window_s == 1 / code_rate_hz")
     with SequenceReader(path) as reader:
         meta = reader.meta
         fe = SnnFrontend(
             config, "fusion", meta.sensor_width, meta.sensor_height, radar_period_us(reader)
         )
+        taps = {n: InputTap(e, config.code_period_bins) for n, e in fe.ensembles.items()}
         codes = [c for chunk in reader.iter_chunks(1_000_000) for c in fe.process(chunk)]
         gt = reader.read_ground_truth()
     t_us = np.array([c.t_us for c in codes], dtype=np.int64)
     k = np.clip(np.searchsorted(gt["t_us"], t_us, side="right") - 1, 0, gt.size - 1)
-    return np.array([c.code for c in codes]), t_us, gt[k]
+    grid = (config.dvs_rows, config.dvs_cols)
+    inputs = [_pool(taps[n].rows(len(codes)), grid, INPUT_POOL_PX) for n in ("dvs+", "dvs-")]
+    inputs.append(taps["radar"].rows(len(codes)))
+    return np.array([c.code for c in codes]), t_us, gt[k], np.hstack(inputs)
+
+
+def scaled_inputs(inputs: np.ndarray, config: FrontendConfig) -> np.ndarray:
+    """The input reference as rates (Hz), scaled on line with the codes' scaler settings."""
+    from fusion_slam.frontends.codes import OnlineScaler
+
+    scaler = OnlineScaler(
+        inputs.shape[1], config.scaling, config.scaling_ewma_alpha, config.scaling_eps
+    )
+    return np.array([scaler(row / config.average_window_s) for row in inputs])
 
 
 def revisit_matrix(t_us: np.ndarray, poses: np.ndarray, exclude_s: float) -> np.ndarray:
@@ -116,13 +179,23 @@ def main() -> None:
     for seq in args.sequences.split(","):
         path = sim_sequence(seq)
         started = time.perf_counter()
-        codes, t_us, poses = fusion_codes(path, cfg)
+        codes, t_us, poses, inputs = fusion_codes(path, cfg)
         wall = time.perf_counter() - started
         truth = revisit_matrix(t_us, poses, cfg.exclude_recent_s)
-        for modality, cols in MODALITY_SLICES.items():
-            res = evaluate(codes[:, cols], t_us, truth, cfg, cfg.theta(modality))
+        inputs = scaled_inputs(inputs, cfg)
+        n_dvs = 2 * (cfg.dvs_rows // INPUT_POOL_PX) * (cfg.dvs_cols // INPUT_POOL_PX)
+        input_slices = {
+            "input-dvs": slice(0, n_dvs),
+            "input-radar": slice(n_dvs, None),
+            "input-fusion": slice(0, None),
+        }
+        runs = [(m, codes[:, cols], m) for m, cols in MODALITY_SLICES.items()]
+        runs += [(m, inputs[:, cols], m[6:]) for m, cols in input_slices.items()]
+        for modality, features, theta_of in runs:
+            res = evaluate(features, t_us, truth, cfg, cfg.theta(theta_of))
+            key_name = modality.replace("-", "_")
             for key in ("auc", "p_at_r50", "op_precision", "op_recall"):
-                figures[f"{seq}_{modality}_{key}"] = res[key]
+                figures[f"{seq}_{key_name}_{key}"] = res[key]
             rows.append(
                 [
                     seq,
@@ -131,7 +204,7 @@ def main() -> None:
                     res["p_at_r50"],
                     res["max_recall"],
                     f"{res['n_with_revisit']}/{res['n_codes']}",
-                    f"{cfg.theta(modality):g}",
+                    f"{cfg.theta(theta_of):g}",
                     res["op_precision"],
                     res["op_recall"],
                     res["op_proposals"],
