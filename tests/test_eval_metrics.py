@@ -212,16 +212,20 @@ def test_heading_factors_are_counted_and_checked_against_ground_truth():
 
 def test_place_reuses_are_checked_against_ground_truth():
     """A re-use whose registered offset matches the ground-truth relative pose is true; one off
-    by 1.5 m is false (like a false loop closure)."""
+    by 1.5 m is false (like a false loop closure). Confirmations (new places) are counted apart
+    and checked the same way."""
     gt = _loop_gt()
     t = gt["t_us"]
-    rows = np.zeros(3, dtype=PLACE_REUSE_DTYPE)
-    for k, (now, place, shift) in enumerate([(2000, 5, 0.0), (2100, 100, 0.1), (2200, 200, 1.5)]):
+    rows = np.zeros(4, dtype=PLACE_REUSE_DTYPE)
+    cases = [(1900, 5, 0.0, 1), (2000, 5, 0.0, 0), (2100, 100, 0.1, 0), (2200, 200, 1.5, 0)]
+    for k, (now, place, shift, new_place) in enumerate(cases):
         a, b = gt[place], gt[now]
         c, s = math.cos(a["yaw_rad"]), math.sin(a["yaw_rad"])
         dx, dy = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
-        rows[k] = (t[now], place, t[place], c * dx + s * dy + shift, -s * dx + c * dy, 0.0)
+        off = (c * dx + s * dy + shift, -s * dx + c * dy, 0.0)
+        rows[k] = (t[now], place, t[place], *off, new_place)
     m = place_reuse_metrics(rows, gt)
-    assert m["keyframes_reused"] == 3 and m["place_reuse_false"] == 1
-    assert m["place_reuse_error_median_m"] == pytest.approx(0.1, abs=1e-6)
-    assert place_reuse_metrics(rows, None) == {"keyframes_reused": 3}
+    assert m["keyframes_reused"] == 3 and m["reuse_confirmations"] == 1
+    assert m["place_reuse_false"] == 1
+    assert m["place_reuse_error_median_m"] == pytest.approx(0.05, abs=1e-6)
+    assert place_reuse_metrics(rows, None) == {"keyframes_reused": 3, "reuse_confirmations": 1}

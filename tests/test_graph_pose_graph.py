@@ -319,11 +319,19 @@ def test_revisits_reuse_places_after_a_closure(world):
     assert n_reused > 0.6 * (n - q)  # most of the second lap re-uses the first
     assert with_reuse.node_poses().shape == (n, 3)
     assert np.array_equal(with_reuse.node_times_us(), np.arange(n) * 100_000)
-    reuses = with_reuse.place_reuses()
+    registered = with_reuse.place_reuses()
+    confirming = registered["new_place"] == 1
+    # the first reuse_confirmations registrations close new places, then re-use starts
+    n_confirm = GraphConfig().reuse_confirmations
+    assert n_confirm > 0 and np.array_equal(np.flatnonzero(confirming), np.arange(n_confirm))
+    for t_us in registered["t_us"][confirming]:
+        k = int(t_us) // 100_000
+        assert with_reuse.keeps_keyframe(k) and k in with_reuse._ties  # a place, closed
+    reuses = registered[~confirming]
     assert reuses.shape == (n_reused,)
-    assert np.array_equal(reuses["place_t_us"], reuses["place"] * 100_000)
+    assert np.array_equal(registered["place_t_us"], registered["place"] * 100_000)
     errors = []
-    for t_us, place_kf, _, dx, dy, dyaw in reuses:
+    for t_us, place_kf, _, dx, dy, dyaw, _ in registered:
         k, p = int(t_us) // 100_000, int(place_kf)
         assert with_reuse.keeps_keyframe(p) and p < lap
         err = relative_pose(relative_pose(truth[p], truth[k]), np.array([dx, dy, dyaw]))

@@ -71,6 +71,13 @@ class GraphConfig:
     # 0.164 m; on seq1 flown 24 times it keeps 297 places for 3503 keyframes at MAE_L 0.055 m
     # and peaks at 545 MB instead of 736 MB, see pipeline_speed.py)
     reuse_radius_m: float = 0.0
+    # re-use starts only after this many consecutive keyframes registered to old places; each
+    # of them becomes a new place with the registration as a loop closure (what the graph of
+    # every keyframe would hold). Re-using from the first registration ties the new trajectory
+    # to the old one at one keyframe only: fusion MAE_L (re-use 0.5 m, seeds 0 / 1) seq2 0.144 /
+    # 0.150 m and seq3 0.164 / 0.153 m with 0, 0.108 / 0.128 and 0.134 / 0.141 m with 10
+    # (0.125 / 0.104 and 0.119 / 0.142 m without re-use)
+    reuse_confirmations: int = 10
     reuse_angle_deg: float = 20.0
     reuse_min_age_s: float = 120.0
     reuse_track_nodes: int = 10
@@ -129,6 +136,7 @@ class GraphConfig:
             "reuse_radius_m",
             "reuse_min_age_s",
             "reuse_track_nodes",
+            "reuse_confirmations",
         ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"graph.{name} must be >= 0, got {getattr(self, name)}")

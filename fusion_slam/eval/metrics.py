@@ -398,11 +398,17 @@ def loop_closure_metrics(
 def place_reuse_metrics(
     reuses: np.ndarray, ground_truth: np.ndarray | None, distance_m: float = 1.0
 ) -> dict:
-    """Keyframes that re-used a place (rows of ``PLACE_REUSE_DTYPE``) checked against ground
-    truth: ``keyframes_reused``, ``place_reuse_false`` (the registered offset is more than
-    ``distance_m`` from the ground-truth relative pose, like a false loop closure) and the
-    offset's position error median / p90 (m)."""
-    out: dict = {"keyframes_reused": int(np.asarray(reuses).size)}
+    """Keyframes registered to old places (rows of ``PLACE_REUSE_DTYPE``) checked against ground
+    truth: ``keyframes_reused`` (re-uses), ``reuse_confirmations`` (registrations that closed a
+    new place before re-use started), ``place_reuse_false`` (the registered offset of either
+    kind is more than ``distance_m`` from the ground-truth relative pose, like a false loop
+    closure) and the offset's position error median / p90 (m)."""
+    reuses = np.asarray(reuses)
+    confirming = reuses["new_place"] != 0
+    out: dict = {
+        "keyframes_reused": int(np.count_nonzero(~confirming)),
+        "reuse_confirmations": int(np.count_nonzero(confirming)),
+    }
     if ground_truth is None or np.asarray(ground_truth).size == 0 or reuses.size == 0:
         return out
     gt = as_poses(ground_truth, "ground truth")

@@ -137,16 +137,17 @@ def read_closures(path: str | Path) -> list[ClosureDecision]:
 
 def read_place_reuses(path: str | Path) -> np.ndarray:
     """``place_reuse.csv`` -> ``PLACE_REUSE_DTYPE`` rows; :class:`EvaluationError` naming the
-    file when it is unreadable or lacks a column."""
+    file when it is unreadable or lacks a column (``new_place`` is 0 when absent: runs before
+    re-use confirmations logged re-uses only)."""
     path = Path(path)
     names = PLACE_REUSE_DTYPE.names
     try:
         with open(path, newline="") as fh:
             reader = csv.DictReader(fh)
             missing = [c for c in names if c not in (reader.fieldnames or ())]
-            if missing:
+            if missing and missing != ["new_place"]:
                 raise EvaluationError(f"{path}: missing columns {missing}")
-            rows = [tuple(row[c] for c in names) for row in reader]
+            rows = [tuple(row.get(c, "0") for c in names) for row in reader]
         out = np.zeros(len(rows), dtype=PLACE_REUSE_DTYPE)
         for k, name in enumerate(names):
             out[name] = [r[k] for r in rows]

@@ -50,6 +50,9 @@ PLACE_REUSE_DTYPE = np.dtype(
         ("dx_m", np.float64),  # registered pose of the keyframe in the place's frame
         ("dy_m", np.float64),
         ("dyaw_rad", np.float64),
+        # 1: a confirming registration before re-use starts (graph.reuse_confirmations): the
+        # keyframe became a new place with this registration as a loop closure; 0: re-used
+        ("new_place", np.int64),
     ]
 )
 

@@ -11,6 +11,12 @@ the keyframe is anchored to the existing node with the registered offset, and on
 previous anchor to that node (the odometry since the anchor composed with the registration).
 Its radar points and place code are dropped: the place is mapped already.
 
+Re-use starts only after ``reuse_confirmations`` consecutive keyframes registered this way; until
+then each of them becomes a new place with its registration as a loop closure. Re-using from the
+first registration would tie the new trajectory to the old one at a single keyframe (the factors
+after it join old places to each other), so the heading of the path that led there would rest on
+one registration; the confirmations tie it at several, a few metres apart.
+
 Poses and covariances follow GTSAM's Pose2 (``fusion_slam.graph.se2``).
 """
 

@@ -10,7 +10,9 @@ world frame is the first node's frame). Updates are incremental (iSAM2: ``update
 *Keyframes* (the protocol's nodes, ids 0, 1, ... in time order) are either *places* -- graph
 variables, which keep their code and radar points -- or, on a revisit while localised, re-uses of
 an existing place (``fusion_slam.graph.place_reuse``): such a keyframe is anchored to the place
-with its registered offset and adds one factor, no variable. A keyframe's pose is its place's
+with its registered offset and adds one factor, no variable. Re-use starts after
+``reuse_confirmations`` consecutive registrations, each of which makes a new place with a loop
+factor to the old one. A keyframe's pose is its place's
 pose (+) its offset; a place's own keyframe has a zero offset. Without re-use (``reuse_radius_m``
 = 0) every keyframe is a place.
 
@@ -139,6 +141,8 @@ class GtsamBackend:
         self._track_cov = np.zeros((3, 3))
         self._reuse = PlaceReuse(c)
         self._track_left = 0  # new places left during which re-use is tried
+        self._confirmed = 0  # consecutive keyframes registered to old places
+        self._confirmation: tuple[int, np.ndarray] | None = None  # (place, rel) for a new place
         self._reused: list[tuple] = []  # PLACE_REUSE_DTYPE rows
         self._edges: list[tuple] = []  # (i, j, dx, dy, dyaw, info) for g2o export
         self._log: list[ClosureDecision] = []
@@ -206,6 +210,13 @@ class GtsamBackend:
         noise = gtsam.noiseModel.Gaussian.Covariance(offset_cov)
         n = len(self._times)
         factors.add(gtsam.BetweenFactorPose2(X(anchor), X(n), meas, noise))
+        if self._confirmation is not None:  # registered to an old place before re-use starts
+            place, rel = self._confirmation
+            self._confirmation = None
+            self._add_loop_factor(factors, n, place, rel)
+            self._ties.setdefault(n, []).append(place)
+        else:
+            self._confirmed = 0
         g = gtsam.Pose2(*self._estimate[anchor]).compose(gtsam.Pose2(*tracked))
         guess = np.array([g.x(), g.y(), g.theta()])
         values = gtsam.Values()
@@ -270,6 +281,15 @@ class GtsamBackend:
             log.debug("re-use of place %d rejected: %s", place, res.reason)
             return None
         rel = res.relative_xyyaw  # the keyframe in the place's frame, as registered
+        place_kf = self._place_keyframe[place]
+        log_row = (t_us, place_kf, int(self._kf_t_us[place_kf]), *map(float, rel))
+        if self._confirmed < self.config.reuse_confirmations:
+            # not yet: the keyframe becomes a new place closed to this one (add_keyframe)
+            self._confirmed += 1
+            self._confirmation = (place, rel)
+            self._track_left = self._reuse.track_nodes + 1  # (the new place counts one off)
+            self._reused.append((*log_row, 1))
+            return None
         reg_cov = np.diag(self._loop_sigmas**2)
         if place != anchor:
             meas = compose(offset, inverse(rel))  # the place in the anchor's frame
@@ -289,8 +309,7 @@ class GtsamBackend:
         posterior = (np.eye(3) - gain) @ tracked_cov
         self._track_cov = 0.5 * (posterior + posterior.T)
         self._track_left = self._reuse.track_nodes
-        place_kf = self._place_keyframe[place]
-        self._reused.append((t_us, place_kf, int(self._kf_t_us[place_kf]), *map(float, rel)))
+        self._reused.append((*log_row, 0))
         return self._push_keyframe(t_us, place, fused)
 
     def add_proposals(self, proposals: list[Proposal]) -> None:
@@ -413,7 +432,8 @@ class GtsamBackend:
         return len(self._times)
 
     def place_reuses(self) -> np.ndarray:
-        """Every keyframe that re-used a place (:data:`PLACE_REUSE_DTYPE`, time order)."""
+        """Every keyframe registered to an old place (:data:`PLACE_REUSE_DTYPE`, time order):
+        re-uses (``new_place`` 0) and the confirmations before re-use starts (1)."""
         return np.array(self._reused, dtype=PLACE_REUSE_DTYPE)
 
     def finish(self) -> None:
