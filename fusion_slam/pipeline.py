@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import gc
 import json
 import logging
 import time
@@ -128,14 +129,20 @@ def run_sequence(
             "radar_updates_without_velocity": slam.n_radar_rejected,
         }
     similarity = _write_outputs(slam, out_dir, ground_truth, world_segments, info)
+    plot_data = _PlotData.of(slam, similarity) if plots else None
+    accepted = sum(1 for d in slam.closure_log() if d.accepted)
+    backend_time_s = slam.backend_time_s
+    # the evaluation re-reads the outputs: release the SLAM state (graph, map, codes) first, so
+    # that its memory, not more, serves the evaluation of a long flight
+    del slam
+    gc.collect()
     metrics = None
     if ground_truth.size and complete:
         from fusion_slam.eval.report import evaluate_run
 
         metrics = evaluate_run(out_dir)
-    if plots:
-        _write_plots(slam, out_dir, ground_truth, world_segments, similarity)
-    accepted = sum(1 for d in slam.closure_log() if d.accepted)
+    if plot_data is not None:
+        _write_plots(plot_data, out_dir, ground_truth, world_segments)
     return RunResult(
         out_dir=out_dir,
         complete=complete,
@@ -144,7 +151,7 @@ def run_sequence(
         realtime_factor=rtf,
         n_nodes=info["n_nodes"],
         n_closures_accepted=accepted,
-        backend_time_s=slam.backend_time_s,
+        backend_time_s=backend_time_s,
         metrics=metrics,
     )
 
@@ -228,17 +235,42 @@ def write_closures_csv(path: Path, decisions: list) -> None:
                 writer.writerow([row[c] for c in CLOSURE_COLUMNS])
 
 
+@dataclass(frozen=True)
+class _PlotData:
+    """What the plots need from a finished run (kept when the SLAM state is released)."""
+
+    estimate: np.ndarray  # POSE2 keyframe trajectory
+    odometry: np.ndarray  # POSE2 dense EKF trajectory
+    map_xy: np.ndarray  # (n, 2) obstacle cloud as exported
+    similarity: np.ndarray  # as saved in similarity.npy: rows are every step-th code
+    closures: list  # the closure log, query / match as rows of ``similarity``
+
+    @classmethod
+    def of(cls, slam: Slam, similarity: tuple[np.ndarray, int]) -> _PlotData:
+        matrix, step = similarity
+        rows = slam.proposer.node_ids  # (keyframes that re-used a place have no code)
+        closures = [
+            dataclasses.replace(
+                d,
+                query=int(np.searchsorted(rows, d.query)) // step,
+                match=int(np.searchsorted(rows, d.match)) // step,
+            )
+            for d in slam.closure_log()
+        ]
+        return cls(
+            slam.node_trajectory(),
+            slam.odometry_trajectory(),
+            np.asarray(slam.obstacle_map.point_cloud().points)[:, :2].copy(),
+            matrix,
+            closures,
+        )
+
+
 def _write_plots(
-    slam: Slam,
-    out_dir: Path,
-    ground_truth: np.ndarray,
-    world_segments: list | None,
-    similarity: tuple[np.ndarray, int],
+    data: _PlotData, out_dir: Path, ground_truth: np.ndarray, world_segments: list | None
 ) -> None:
     from fusion_slam.eval import plots
 
-    estimate = slam.node_trajectory()
-    odometry = slam.odometry_trajectory()
     metrics_path = out_dir / "metrics.json"
     alignment = odometry_alignment = None
     if metrics_path.exists():
@@ -246,8 +278,8 @@ def _write_plots(
         alignment, odometry_alignment = metrics.get("alignment"), metrics.get("odometry_alignment")
     plots.plot_trajectories(
         out_dir / "trajectory.png",
-        estimate,
-        odometry,
+        data.estimate,
+        data.odometry,
         ground_truth if ground_truth.size else None,
         alignment=alignment,
         odometry_alignment=odometry_alignment,
@@ -255,22 +287,12 @@ def _write_plots(
     )
     plots.plot_obstacle_map(
         out_dir / "obstacle_map.png",
-        np.asarray(slam.obstacle_map.point_cloud().points)[:, :2],  # as exported
-        estimate,
+        data.map_xy,
+        data.estimate,
         world_segments,
         alignment=alignment,
     )
-    similarity, step = similarity  # as saved in similarity.npy: rows are the proposer's codes
-    rows = slam.proposer.node_ids  # (keyframes that re-used a place have no code)
-    closures = [
-        dataclasses.replace(
-            d,
-            query=int(np.searchsorted(rows, d.query)) // step,
-            match=int(np.searchsorted(rows, d.match)) // step,
-        )
-        for d in slam.closure_log()
-    ]
-    plots.plot_similarity_matrix(out_dir / "similarity.png", similarity, closures)
+    plots.plot_similarity_matrix(out_dir / "similarity.png", data.similarity, data.closures)
 
 
 def similarity_for_plot(slam: Slam, max_nodes: int = MAX_SIMILARITY_NODES) -> tuple:

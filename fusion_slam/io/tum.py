@@ -23,6 +23,7 @@ from fusion_slam.io.sequence import SequenceWriter
 from fusion_slam.types import POSE2_DTYPE, wrap_angle
 
 log = logging.getLogger(__name__)
+_WRITE_ROWS = 10_000  # write_tum formats this many rows at a time
 
 
 class TrajectoryFormatError(ConversionError):
@@ -163,11 +164,16 @@ def write_tum(
     x, y, yaw = cols
     half = 0.5 * yaw
     qz, qw = np.sin(half), np.cos(half)
-    lines = ["# t x y z qx qy qz qw\n"]
-    for ts, xi, yi, zi, wi in zip(_format_seconds(t_us), x, y, qz, qw):
-        lines.append(f"{ts} {xi:.9f} {yi:.9f} 0 0 0 {zi:.9f} {wi:.9f}\n")
-    with atomic_path(path) as tmp:
-        tmp.write_text("".join(lines), encoding="utf-8")
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        fh.write("# t x y z qx qy qz qw\n")
+        for start in range(0, t_us.size, _WRITE_ROWS):  # bounded memory for long flights
+            rows = slice(start, start + _WRITE_ROWS)
+            fh.writelines(
+                f"{ts} {xi:.9f} {yi:.9f} 0 0 0 {zi:.9f} {wi:.9f}\n"
+                for ts, xi, yi, zi, wi in zip(
+                    _format_seconds(t_us[rows]), x[rows], y[rows], qz[rows], qw[rows]
+                )
+            )
 
 
 def load_tum(path: Path, writer: SequenceWriter, options: ConvertOptions) -> None:
