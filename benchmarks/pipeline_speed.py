@@ -4,9 +4,9 @@
 
 Each measurement runs in its own process so its peak RSS (ru_maxrss) is its own. Memory
 independence of flight length: the same pipeline on seq1's loop flown 2 laps (~2.5 min) and
-``--long-laps`` laps (24: ~30 min) in the same world, with the default graph and with keyframe
-re-use on revisits (``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose places grow with
-the area flown).
+``--long-laps`` laps (24: ~30 min) in the same world, with the default graph (keyframe re-use on
+revisits, ``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose places grow with the area
+flown) and with every keyframe kept as a place (``reuse_radius_m`` = 0, for reference).
 """
 
 from __future__ import annotations
@@ -22,18 +22,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import cached_sequence, emit_json, print_table  # noqa: E402
 
-REUSE_RADIUS_M = 0.5
-
-
-def _worker(sequence: str, modality: str, backend: str, reuse: str = "0") -> None:
+def _worker(sequence: str, modality: str, backend: str, reuse: str = "1") -> None:
     import dataclasses
 
     from fusion_slam.config import SlamConfig
     from fusion_slam.pipeline import run_sequence
 
     config = dataclasses.replace(SlamConfig(), modality=modality, backend=backend)
-    if reuse == "1":
-        graph = dataclasses.replace(config.graph, reuse_radius_m=REUSE_RADIUS_M)
+    if reuse == "0":  # every keyframe a place
+        graph = dataclasses.replace(config.graph, reuse_radius_m=0.0)
         config = dataclasses.replace(config, graph=graph)
     with tempfile.TemporaryDirectory() as out:
         result = run_sequence(sequence, out, config, plots=False)
@@ -54,7 +51,7 @@ def _worker(sequence: str, modality: str, backend: str, reuse: str = "0") -> Non
     )
 
 
-def _measure(sequence: Path, modality: str, backend: str, reuse: bool = False) -> dict:
+def _measure(sequence: Path, modality: str, backend: str, reuse: bool = True) -> dict:
     out = subprocess.run(
         [sys.executable, __file__, "--worker", str(sequence), modality, backend, str(int(reuse))],
         check=True,
@@ -89,8 +86,8 @@ def main() -> None:
         }
     )
     if not args.skip_long:
-        for reuse, tag in ((False, ""), (True, "reuse_")):
-            method = "fusion/gtsam" + (f" re-use {REUSE_RADIUS_M} m" if reuse else "")
+        for reuse, tag in ((True, ""), (False, "every_keyframe_")):
+            method = "fusion/gtsam" + ("" if reuse else " every keyframe")
             for label, laps in (("short", 2), ("long", args.long_laps)):
                 seq = cached_sequence("seq1", args.seed, laps=laps)
                 r = _measure(seq, "fusion", "gtsam", reuse)

@@ -65,12 +65,12 @@ class GraphConfig:
     # (a closure or re-use within the last reuse_track_nodes new nodes), a keyframe within
     # reuse_radius_m / reuse_angle_deg of a node >= reuse_min_age_s old is ICP-registered to it
     # (correction within 3 sigma of the tracked pose, at least reuse_max_correction_m / _deg)
-    # and makes no new node: graph, map points and
-    # codes grow with the area flown instead of the flight time. reuse_radius_m = 0: off (the
-    # default: re-use at 0.5 m raises fusion MAE_L on seq2 0.125 -> 0.144 m, on seq3 0.119 ->
-    # 0.164 m; on seq1 flown 24 times it keeps 297 places for 3503 keyframes at MAE_L 0.055 m
-    # and peaks at 545 MB instead of 736 MB, see pipeline_speed.py)
-    reuse_radius_m: float = 0.0
+    # and makes no new node: graph, map points and codes grow with the area flown instead of
+    # the flight time (0 = off: every keyframe is a place). seq1 flown 24 times (26 min): 338
+    # places for 3503 keyframes, peak 527 MB against 474 MB for 2 laps; with every keyframe
+    # 736 MB (pipeline_speed.py). Fusion MAE_L on seq1 / seq2 / seq3 0.024 / 0.108 / 0.134 m,
+    # with every keyframe 0.024 / 0.125 / 0.119 m
+    reuse_radius_m: float = 0.5
     # re-use starts only after this many consecutive keyframes registered to old places; each
     # of them becomes a new place with the registration as a loop closure (what the graph of
     # every keyframe would hold). Re-using from the first registration ties the new trajectory
