@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fusion_slam import FusionSlamError
+from fusion_slam.buffers import grown
 from fusion_slam.config import SlamConfig
 from fusion_slam.graph.backend import Backend, ClosureDecision, Keyframe
 from fusion_slam.types import POSE2_DTYPE, SensorChunk, SequenceMeta
@@ -204,8 +205,7 @@ class Slam:
         self.n_radar_updates += 1
         if measurement is None:
             self.n_radar_rejected += 1
-        if self._n_odometry == self._odometry.size:
-            self._odometry = np.concatenate([self._odometry, np.zeros_like(self._odometry)])
+        self._odometry = grown(self._odometry, self._n_odometry + 1)
         self._odometry[self._n_odometry] = (t_us, *(float(v) for v in self.ekf.pose_xyyaw))
         self._n_odometry += 1
         points = _body_points_xy(detections, self.radar_to_body)

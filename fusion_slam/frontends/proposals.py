@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fusion_slam.buffers import grown
 from fusion_slam.frontends.errors import FrontendError
 from fusion_slam.graph.backend import Proposal
 
@@ -28,10 +29,10 @@ class LoopProposer:
         self.theta = float(theta)
         self.exclude_recent_us = int(round(exclude_recent_s * 1e6))
         self.top_k = int(top_k)
-        self._capacity = max(1, int(initial_capacity))
+        capacity = max(1, int(initial_capacity))
         self._codes: np.ndarray | None = None  # (capacity, d), unit rows
-        self._t_us = np.zeros(self._capacity, dtype=np.int64)
-        self._nodes = np.zeros(self._capacity, dtype=np.int64)
+        self._t_us = np.zeros(capacity, dtype=np.int64)
+        self._nodes = np.zeros(capacity, dtype=np.int64)
         self._n = 0
 
     def __len__(self) -> int:
@@ -49,16 +50,10 @@ class LoopProposer:
 
     def _grow(self, dim: int) -> None:
         if self._codes is None:
-            self._codes = np.zeros((self._capacity, dim))
-            return
-        if self._n < self._capacity:
-            return
-        self._capacity *= 2
-        codes = np.zeros((self._capacity, dim))
-        codes[: self._n] = self._codes[: self._n]
-        self._codes = codes
-        self._t_us = np.concatenate([self._t_us, np.zeros_like(self._t_us)])
-        self._nodes = np.concatenate([self._nodes, np.zeros_like(self._nodes)])
+            self._codes = np.zeros((self._t_us.shape[0], dim))
+        self._codes = grown(self._codes, self._n + 1)
+        self._t_us = grown(self._t_us, self._n + 1)
+        self._nodes = grown(self._nodes, self._n + 1)
 
     def similarities(self, code: np.ndarray) -> np.ndarray:
         """Cosine similarity of ``code`` with every stored code (in insertion order)."""

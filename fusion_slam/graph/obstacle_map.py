@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from fusion_slam import FusionSlamError
+from fusion_slam.buffers import grown
 
 log = logging.getLogger(__name__)
 
@@ -88,21 +89,15 @@ class ObstacleMap:
         self._cloud = None
 
     def _grow_nodes(self, n: int) -> None:
-        if n <= self._ids.shape[0]:
-            return
-        cap = max(n, 2 * self._ids.shape[0], 64)
-        self._ids = _grown(self._ids, cap)
-        self._start = _grown(self._start, cap)
-        self._count = _grown(self._count, cap)
-        self._poses = _grown(self._poses, cap)
-        self._posed = _grown(self._posed, cap)
+        self._ids = grown(self._ids, n)
+        self._start = grown(self._start, n)
+        self._count = grown(self._count, n)
+        self._poses = grown(self._poses, n)
+        self._posed = grown(self._posed, n)
 
     def _grow_points(self, n: int) -> None:
-        if n <= self._local.shape[0]:
-            return
-        cap = max(n, 2 * self._local.shape[0], 1024)
-        self._local = _grown(self._local, cap)
-        self._world = _grown(self._world, cap)
+        self._local = grown(self._local, n, minimum=1024)
+        self._world = grown(self._world, n, minimum=1024)
 
     def update_poses(self, node_ids: np.ndarray, poses_xyyaw: np.ndarray) -> int:
         """Set node poses (world x, y, yaw); re-project the nodes that moved. Returns how many
@@ -213,12 +208,6 @@ class ObstacleMap:
             raise
         log.info("obstacle map: %d points -> %s", len(pc.points), path)
         return path
-
-
-def _grown(a: np.ndarray, cap: int) -> np.ndarray:
-    out = np.zeros((cap,) + a.shape[1:], dtype=a.dtype)
-    out[: a.shape[0]] = a
-    return out
 
 
 def _write_empty(path: Path, suffix: str) -> None:

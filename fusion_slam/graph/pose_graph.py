@@ -35,6 +35,7 @@ import gtsam
 import numpy as np
 
 from fusion_slam import FusionSlamError
+from fusion_slam.buffers import grown
 from fusion_slam.config.graph import GraphConfig
 from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision, Keyframe, Proposal
 from fusion_slam.graph.loop_verify import IcpLoopVerifier, VerificationResult, relative_pose, submap
@@ -241,10 +242,9 @@ class GtsamBackend:
 
     def _push_keyframe(self, t_us: int, place: int, offset: np.ndarray) -> int:
         k = self._n_kf
-        if k == self._kf_t_us.size:
-            self._kf_t_us = np.concatenate([self._kf_t_us, np.zeros_like(self._kf_t_us)])
-            self._kf_place = np.concatenate([self._kf_place, np.zeros_like(self._kf_place)])
-            self._kf_offset = np.concatenate([self._kf_offset, np.zeros_like(self._kf_offset)])
+        self._kf_t_us = grown(self._kf_t_us, k + 1)
+        self._kf_place = grown(self._kf_place, k + 1)
+        self._kf_offset = grown(self._kf_offset, k + 1)
         self._kf_t_us[k], self._kf_place[k], self._kf_offset[k] = t_us, place, offset
         self._n_kf += 1
         return k
