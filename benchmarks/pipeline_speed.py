@@ -22,6 +22,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import cached_sequence, emit_json, print_table  # noqa: E402
 
+
 def _worker(sequence: str, modality: str, backend: str, reuse: str = "1") -> None:
     import dataclasses
 
