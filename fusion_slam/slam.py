@@ -238,9 +238,9 @@ class Slam:
         elif self._view is None:  # RatSLAM matches views itself; keep codes for the plots
             self.proposer.add(node, t_us, code, propose=False)
         self.backend_time_s += time.perf_counter() - started
-        log_all = self.backend.closure_log()
-        result.decisions.extend(log_all[self._n_decisions :])
-        self._n_decisions = len(log_all)
+        decisions = self.backend.closure_log(self._n_decisions)  # this keyframe's verdicts
+        result.decisions.extend(decisions)
+        self._n_decisions += len(decisions)
         self._reproject()
 
     def _reproject(self) -> None:

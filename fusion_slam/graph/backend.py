@@ -109,8 +109,8 @@ class Backend(Protocol):
     def node_poses(self) -> np.ndarray:
         """(n, 3) current estimate x, y, yaw of every node (world frame of the first node)."""
 
-    def closure_log(self) -> list[ClosureDecision]:
-        """Every proposal seen so far with its verdict."""
+    def closure_log(self, start: int = 0) -> list[ClosureDecision]:
+        """Every proposal seen so far with its verdict, from the ``start``-th on."""
 
     def finish(self) -> None:
         """Final optimisation at the end of a run (batch pass where the back-end has one)."""

@@ -422,9 +422,9 @@ class GtsamBackend:
         re-used an existing place."""
         return self._place_keyframe[int(self._kf_place[node])] == int(node)
 
-    def closure_log(self) -> list[ClosureDecision]:
-        """Every proposal seen so far with its verdict."""
-        return list(self._log)
+    def closure_log(self, start: int = 0) -> list[ClosureDecision]:
+        """Every proposal seen so far with its verdict, from the ``start``-th on."""
+        return self._log[start:]
 
     @property
     def n_places(self) -> int:

@@ -183,15 +183,15 @@ class RatSlamBackend:
         raw = compose(self.experiences.poses[self._anchor[:n]], self._offset[:n])
         return compose(inverse(raw[0]), raw)
 
-    def closure_log(self) -> list[ClosureDecision]:
+    def closure_log(self, start: int = 0) -> list[ClosureDecision]:
         """Experience-link loop closures (accepted) and view matches whose pose-cell location did
-        not match (rejected), in the order they happened.
+        not match (rejected), in the order they happened, from the ``start``-th on.
 
         An accepted closure's ``query`` is the node at which the link was made (the robot's pose
         then), its ``match`` the node that created the linked experience; RatSLAM asserts the two
         are at the same pose, so the logged relative pose is zero.
         """
-        return list(self._closures)
+        return self._closures[start:]
 
     def finish(self) -> None:
         """Relax the experience map until convergence (``relax_tolerance_m``, ``relax_max_sweeps``)."""
