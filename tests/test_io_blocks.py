@@ -51,3 +51,36 @@ def test_results_are_copies_and_steps_are_refused(datasets):
     np.testing.assert_array_equal(col[0:10], datasets["a"][0:10])
     with pytest.raises(ValueError, match="contiguous"):
         col[0:10:2]
+
+
+@pytest.mark.parametrize("chunk", [None, 1, 7, 256])
+def test_sorted_times_search_matches_numpy(tmp_path, chunk):
+    """SortedTimes.searchsorted equals np.searchsorted on the column, both sides, with repeated
+    times, values before the first and after the last, and on chunked or contiguous data."""
+    from fusion_slam.io.blocks import SortedTimes
+
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.integers(0, 5_000, size=3_000)).astype(np.int64)  # many repeats
+    with h5py.File(tmp_path / "t.h5", "w") as f:
+        f.create_dataset("t", data=t, chunks=(chunk,) if chunk else None)
+    with h5py.File(tmp_path / "t.h5", "r", **NO_CHUNK_CACHE) as f:
+        times = SortedTimes(f["t"], check_rows=1000)  # the sortedness pass in several blocks
+        assert len(times) == t.size and (times.first, times.last) == (t[0], t[-1])
+        values = np.concatenate([[-5, t[0], t[-1], t[-1] + 1], rng.integers(-10, 5_010, 500)])
+        for side in ("left", "right"):
+            for v in np.sort(values):  # forward, as the reader searches
+                assert times.searchsorted(int(v), side) == np.searchsorted(t, v, side)
+            for v in values:  # any order
+                assert times.searchsorted(int(v), side) == np.searchsorted(t, v, side)
+        assert np.array_equal(times[10:2_000], t[10:2_000])
+
+
+def test_sorted_times_rejects_unsorted(tmp_path):
+    from fusion_slam.io.blocks import SortedTimes, UnsortedTimesError
+
+    t = np.arange(5_000, dtype=np.int64)
+    t[4_321] = 3  # inside a later check block
+    with h5py.File(tmp_path / "t.h5", "w") as f:
+        f.create_dataset("t", data=t, chunks=(64,))
+    with h5py.File(tmp_path / "t.h5", "r") as f, pytest.raises(UnsortedTimesError):
+        SortedTimes(f["t"], check_rows=1000)

@@ -82,3 +82,29 @@ def test_truncated_and_foreign_files(tmp_path):
     text.write_text("hello")
     with pytest.raises(SequenceFormatError, match="not a readable HDF5"):
         SequenceReader(text)
+
+
+def test_chunks_hold_every_imu_sample_and_pose_once(tmp_path):
+    """Streamed IMU times and ground truth (searched through one time per chunk) partition the
+    recording exactly like slicing the loaded arrays."""
+    path = tmp_path / "s.h5"
+    _write(path)
+    with SequenceReader(path) as r:
+        imu_t, gt = r.imu_t_us, r.read_ground_truth()
+        chunks = list(r.iter_chunks(7_000))
+    assert np.array_equal(np.concatenate([c.imu.t_us for c in chunks]), imu_t)
+    assert np.array_equal(np.concatenate([c.ground_truth for c in chunks]), gt)
+
+
+@pytest.mark.parametrize("group, message", [("imu", "imu"), ("ground_truth", "ground truth")])
+def test_unsorted_stream_in_a_file_is_rejected(tmp_path, group, message):
+    import h5py
+
+    path = tmp_path / "s.h5"
+    _write(path)
+    with h5py.File(path, "r+") as f:
+        t = f[f"{group}/t_us"]
+        t[5], t[6] = int(t[6]), int(t[5])
+    with pytest.raises(SequenceFormatError, match=f"{message} timestamps are not sorted"):
+        with SequenceReader(path) as r:
+            list(r.iter_chunks(100_000))

@@ -6,7 +6,8 @@ reads, +36 MB over the flight, none of it Python objects and none returned by ``
 with the cache off every small read decompresses a whole chunk again (10x slower). So files are
 opened with the cache off (:data:`NO_CHUNK_CACHE`) and each streamed dataset is read through a
 :class:`BlockColumn`, which holds the whole chunks covering the last request and decompresses
-each chunk once while reads move forward.
+each chunk once while reads move forward. A sorted time column is searched through a
+:class:`SortedTimes`, which holds one timestamp per chunk instead of the column.
 """
 
 from __future__ import annotations
@@ -65,4 +66,47 @@ class BlockColumn:
         self._lo = lo
 
 
-__all__ = ["NO_CHUNK_CACHE", "BlockColumn"]
+class UnsortedTimesError(ValueError):
+    """A time column that should be sorted is not."""
+
+
+class SortedTimes:
+    """A sorted 1-D int64 time column, searched without holding it: the first time of every
+    chunk (``stride`` rows) stays in memory, the rows between are read through a
+    :class:`BlockColumn`. Opening reads the column once, in blocks of ``check_rows`` (small:
+    a large temporary block stays resident), to check that it is sorted
+    (:class:`UnsortedTimesError` otherwise)."""
+
+    def __init__(self, dataset: h5py.Dataset, check_rows: int = 1 << 16):
+        self.column = BlockColumn(dataset)
+        self._n = len(self.column)
+        self.stride = self.column._rows
+        marks, last = [], None
+        step = max(self.stride, check_rows // self.stride * self.stride)
+        for a in range(0, self._n, step):
+            t = dataset[a : a + step]
+            if np.any(np.diff(t) < 0) or (last is not None and t[0] < last):
+                raise UnsortedTimesError("timestamps are not sorted")
+            marks.append(t[:: self.stride].copy())  # (a view would keep the block)
+            last = t[-1]
+        self._marks = np.concatenate(marks) if marks else np.zeros(0, dtype=np.int64)
+        self.first = int(self._marks[0]) if self._n else None
+        self.last = int(last) if self._n else None
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, index: slice) -> np.ndarray:
+        return self.column[index]
+
+    def searchsorted(self, value: int, side: str = "left") -> int:
+        """``np.searchsorted(column, value, side)``, reading at most one chunk of the column."""
+        k = int(np.searchsorted(self._marks, value, side=side))
+        if k == 0:
+            return 0  # every mark (the first time included) is past ``value``
+        # rows up to mark k-1 fall before ``value``, rows from mark k on do not
+        lo, hi = (k - 1) * self.stride + 1, min(k * self.stride, self._n)
+        return lo + int(np.searchsorted(self.column[lo:hi], value, side=side))
+
+
+__all__ = ["NO_CHUNK_CACHE", "BlockColumn", "SortedTimes", "UnsortedTimesError"]

@@ -32,7 +32,7 @@ import h5py
 import numpy as np
 
 from fusion_slam import FusionSlamError
-from fusion_slam.io.blocks import NO_CHUNK_CACHE, BlockColumn
+from fusion_slam.io.blocks import NO_CHUNK_CACHE, BlockColumn, SortedTimes, UnsortedTimesError
 from fusion_slam.types import (
     EVENT_DTYPE,
     POSE2_DTYPE,
@@ -56,6 +56,30 @@ _GT_FIELDS = ("x_m", "y_m", "yaw_rad")
 
 class SequenceFormatError(FusionSlamError):
     """A sequence file is missing, truncated, not HDF5, or breaks the format's rules."""
+
+
+def _sorted_times(name: str, dataset: h5py.Dataset) -> SortedTimes:
+    try:
+        return SortedTimes(dataset)
+    except UnsortedTimesError:
+        raise SequenceFormatError(f"{name} timestamps are not sorted") from None
+
+
+class _GroundTruthStream:
+    """Ground-truth poses of a time window, read forward chunk by chunk (not the whole track)."""
+
+    def __init__(self, group: h5py.Group):
+        self.t_us = _sorted_times("ground truth", group["t_us"])
+        self.columns = {n: BlockColumn(group[n]) for n in _GT_FIELDS}
+
+    def between(self, t0_us: int, t1_us: int) -> np.ndarray:
+        """Poses with ``t0_us <= t_us < t1_us`` as :data:`POSE2_DTYPE`."""
+        a, b = self.t_us.searchsorted(t0_us), self.t_us.searchsorted(t1_us)
+        out = np.zeros(b - a, dtype=POSE2_DTYPE)
+        out["t_us"] = self.t_us[a:b]
+        for n, column in self.columns.items():
+            out[n] = column[a:b]
+        return out
 
 
 def _check_finite(name: str, values: np.ndarray) -> None:
@@ -369,10 +393,9 @@ class SequenceReader:
             raise SequenceFormatError(f"{self.path}: radar frame index does not match detections")
         _check_sorted("radar frame", self.radar_frame_t_us, None)
         imu = f["imu"]
-        self.imu_t_us = imu["t_us"][()]
+        self._imu_t = _sorted_times("imu", imu["t_us"])  # one time per chunk held, not the column
         self._gyro = BlockColumn(imu["gyro_rad_s"])
         self._accel = BlockColumn(imu["accel_m_s2"]) if "accel_m_s2" in imu else None
-        _check_sorted("imu", self.imu_t_us, None)
         self.has_ground_truth = "ground_truth" in f and f["ground_truth/t_us"].shape[0] > 0
         self.has_frames = "frames" in f and f["frames/t_us"].shape[0] > 0
         self.frame_t_us = f["frames/t_us"][()] if self.has_frames else np.zeros(0, np.int64)
@@ -385,10 +408,13 @@ class SequenceReader:
         if self.n_events:
             starts.append(int(self._ev["t_us"][0]))
             ends.append(int(self._ev["t_us"][-1]))
-        for t in (self.radar_frame_t_us, self.imu_t_us):
+        for t in (self.radar_frame_t_us,):
             if t.size:
                 starts.append(int(t[0]))
                 ends.append(int(t[-1]))
+        if len(self._imu_t):
+            starts.append(self._imu_t.first)
+            ends.append(self._imu_t.last)
         if not starts and self.has_ground_truth:  # a trajectory-only sequence
             t = self._file["ground_truth/t_us"]
             starts.append(int(t[0]))
@@ -406,6 +432,11 @@ class SequenceReader:
         for n in POSE2_DTYPE.names:
             out[n] = g[n][()]
         return out
+
+    @property
+    def imu_t_us(self) -> np.ndarray:
+        """All IMU timestamps (loaded on each access; streaming reads do not need them)."""
+        return self._imu_t[0 : len(self._imu_t)] if len(self._imu_t) > 0 else np.zeros(0, np.int64)
 
     def read_imu(self) -> ImuSamples:
         """All IMU samples (loaded: about 40 bytes per sample)."""
@@ -456,24 +487,24 @@ class SequenceReader:
         first, last = self.time_range_us()
         t = first if t_start_us is None else t_start_us
         stop = last + 1 if t_end_us is None else t_end_us
-        gt = self.read_ground_truth()
+        gt = _GroundTruthStream(self._file["ground_truth"]) if self.has_ground_truth else None
         while t < stop:
             t_next = min(t + period_us, stop)
             yield self._chunk(t, t_next, gt)
             t = t_next
 
-    def _chunk(self, t0: int, t1: int, gt: np.ndarray) -> SensorChunk:
+    def _chunk(self, t0: int, t1: int, gt: _GroundTruthStream | None) -> SensorChunk:
         f0, f1 = np.searchsorted(self.radar_frame_t_us, [t0, t1], side="left")
         frames = [self.radar_frame(i) for i in range(int(f0), int(f1))]
-        i0, i1 = (int(v) for v in np.searchsorted(self.imu_t_us, [t0, t1], side="left"))
+        i0, i1 = self._imu_t.searchsorted(t0), self._imu_t.searchsorted(t1)
         accel = self._accel[i0:i1] if self._accel is not None else None
-        imu = ImuSamples(self.imu_t_us[i0:i1], self._gyro[i0:i1], accel)
-        g0, g1 = np.searchsorted(gt["t_us"], [t0, t1], side="left")
+        imu = ImuSamples(self._imu_t[i0:i1], self._gyro[i0:i1], accel)
+        poses = gt.between(t0, t1) if gt is not None else np.zeros(0, dtype=POSE2_DTYPE)
         gray = None
         if self.has_frames:
             j0, j1 = (int(v) for v in np.searchsorted(self.frame_t_us, [t0, t1], side="left"))
             gray = GrayFrames(self.frame_t_us[j0:j1], self._images[j0:j1])
-        return SensorChunk(t0, t1, self.read_events(t0, t1), frames, imu, gt[g0:g1], gray)
+        return SensorChunk(t0, t1, self.read_events(t0, t1), frames, imu, poses, gray)
 
     def summary(self) -> SequenceSummary:
         """Counts, duration and rates of every stream."""
@@ -485,6 +516,7 @@ class SequenceReader:
             return (n - 1) / span if span > 0 and n > 1 else 0.0
 
         n_det = int(self.radar_frame_offsets[-1])
+        imu_span = np.array([self._imu_t.first, self._imu_t.last]) if len(self._imu_t) else None
         return SequenceSummary(
             path=str(self.path),
             name=self.meta.name,
@@ -495,7 +527,7 @@ class SequenceReader:
             n_events=self.n_events,
             n_radar_frames=int(self.radar_frame_t_us.size),
             n_radar_detections=n_det,
-            n_gyro=int(self.imu_t_us.size),
+            n_gyro=len(self._imu_t),
             has_accelerometer=self._accel is not None,
             has_ground_truth=bool(self.has_ground_truth),
             n_ground_truth=int(self._file["ground_truth/t_us"].shape[0])
@@ -507,7 +539,7 @@ class SequenceReader:
             sensor_height=self.meta.sensor_height,
             event_rate_hz=self.n_events / duration_s if duration_s > 0 else 0.0,
             radar_rate_hz=rate(int(self.radar_frame_t_us.size), self.radar_frame_t_us),
-            gyro_rate_hz=rate(int(self.imu_t_us.size), self.imu_t_us),
+            gyro_rate_hz=rate(len(self._imu_t), imu_span),
         )
 
     def close(self) -> None:
