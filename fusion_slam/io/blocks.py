@@ -90,6 +90,7 @@ class SortedTimes:
             marks.append(t[:: self.stride].copy())  # (a view would keep the block)
             last = t[-1]
         self._marks = np.concatenate(marks) if marks else np.zeros(0, dtype=np.int64)
+        self._span_k, self._span = -1, self._marks[:0]  # the rows between two marks, last read
         self.first = int(self._marks[0]) if self._n else None
         self.last = int(last) if self._n else None
 
@@ -105,8 +106,10 @@ class SortedTimes:
         if k == 0:
             return 0  # every mark (the first time included) is past ``value``
         # rows up to mark k-1 fall before ``value``, rows from mark k on do not
-        lo, hi = (k - 1) * self.stride + 1, min(k * self.stride, self._n)
-        return lo + int(np.searchsorted(self.column[lo:hi], value, side=side))
+        lo = (k - 1) * self.stride + 1
+        if k != self._span_k:  # streaming searches stay in one span for many calls
+            self._span_k, self._span = k, self.column[lo : min(k * self.stride, self._n)]
+        return lo + int(np.searchsorted(self._span, value, side=side))
 
 
 __all__ = ["NO_CHUNK_CACHE", "BlockColumn", "SortedTimes", "UnsortedTimesError"]
