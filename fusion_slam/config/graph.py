@@ -67,8 +67,8 @@ class GraphConfig:
     # (correction within 3 sigma of the tracked pose, at least reuse_max_correction_m / _deg)
     # and makes no new node: graph, map points and codes grow with the area flown instead of
     # the flight time (0 = off: every keyframe is a place). seq1 flown 24 times (26 min): 338
-    # places for 3503 keyframes, peak 527 MB against 474 MB for 2 laps; with every keyframe
-    # 747 MB (pipeline_speed.py). Fusion MAE_L on seq1 / seq2 / seq3 0.024 / 0.108 / 0.134 m,
+    # places for 3503 keyframes, peak 513 MB against 473 MB for 2 laps; with every keyframe
+    # 734 MB (pipeline_speed.py). Fusion MAE_L on seq1 / seq2 / seq3 0.024 / 0.108 / 0.134 m,
     # with every keyframe 0.024 / 0.125 / 0.119 m
     reuse_radius_m: float = 0.5
     # re-use starts only after this many consecutive keyframes registered to old places; each
