@@ -360,6 +360,25 @@ def test_revisits_reuse_places_after_a_closure(world):
     assert e_reuse <= 1.1 * e_plain + 0.02
 
 
+@pytest.mark.parametrize("confirmations", [0, 3])
+def test_reuse_waits_for_confirmations(world, confirmations):
+    """With ``reuse_confirmations`` = c the first c registrations after the localising closure
+    make new places, each closed to its old place; from the next one on keyframes re-use."""
+    truth, rel, scans, lap = world
+    q = lap + 5
+    config = dataclasses.replace(GraphConfig(), reuse_confirmations=confirmations)
+    b = run(
+        truth, rel, scans, config, forced=[(q, 5, relative_pose(truth[5], truth[q]))], reuse=True
+    )
+    rows = b.place_reuses()
+    assert np.array_equal(rows["new_place"][: confirmations + 1], [1] * confirmations + [0])
+    first = int(rows["t_us"][confirmations]) // 100_000  # the first re-use
+    assert all(b.keeps_keyframe(k) for k in range(first))
+    assert not b.keeps_keyframe(first)
+    with pytest.raises(ConfigError, match="reuse_confirmations"):
+        GraphConfig(reuse_confirmations=-1)
+
+
 def test_no_reuse_without_localisation(world):
     """Without a closure the drifted estimate is never trusted to re-use a place."""
     truth, rel, scans, lap = world
