@@ -136,14 +136,13 @@ class GtsamBackend:
         self._kf_offset = np.zeros((1024, 3))
         # tracking since the last keyframe's place (the anchor): the raw offset (odometry since
         # the last registration, composed with it) that factors are built from, its covariance,
-        # and the covariance of the fused offset stored for the keyframe (see _try_reuse)
+        # and the covariance of the fused offset stored for the keyframe (see _reuse_place)
         self._anchor_raw = np.zeros(3)
         self._anchor_cov = np.zeros((3, 3))
         self._track_cov = np.zeros((3, 3))
         self._reuse = PlaceReuse(c)
         self._track_left = 0  # new places left during which re-use is tried
         self._confirmed = 0  # consecutive keyframes registered to old places
-        self._confirmation: tuple[int, np.ndarray] | None = None  # (place, rel) for a new place
         self._reused: list[tuple] = []  # PLACE_REUSE_DTYPE rows
         self._edges: list[tuple] = []  # (i, j, dx, dy, dyaw, info) for g2o export
         self._log: list[ClosureDecision] = []
@@ -203,27 +202,29 @@ class GtsamBackend:
         tracked = compose(self._kf_offset[k], delta)
         tracked_cov = compose_covariance(self._track_cov, delta, cov)
         self._reuse.recent.add(delta, pts)
-        reused = self._try_reuse(t_us, anchor, offset, offset_cov, tracked, tracked_cov)
-        if reused is not None:
-            return reused
+        revisit = self._register_revisit(t_us, anchor, tracked, tracked_cov)
+        if revisit is not None and self._confirmed >= self.config.reuse_confirmations:
+            return self._reuse_place(t_us, anchor, offset, offset_cov, tracked_cov, *revisit)
         factors = gtsam.NonlinearFactorGraph()
         meas = gtsam.Pose2(*offset)
         noise = gtsam.noiseModel.Gaussian.Covariance(offset_cov)
         n = len(self._times)
         factors.add(gtsam.BetweenFactorPose2(X(anchor), X(n), meas, noise))
-        if self._confirmation is not None:  # registered to an old place before re-use starts
-            place, rel = self._confirmation
-            self._confirmation = None
+        if revisit is None:
+            self._confirmed = 0
+            self._track_left -= 1
+        else:  # registered to an old place before re-use starts: a new place, closed to it
+            place, rel, _ = revisit
+            self._confirmed += 1
             self._add_loop_factor(factors, n, place, rel)
             self._ties.setdefault(n, []).append(place)
-        else:
-            self._confirmed = 0
+            self._log_registration(t_us, place, rel, new_place=True)
+            self._track_left = self._reuse.track_nodes
         g = gtsam.Pose2(*self._estimate[anchor]).compose(gtsam.Pose2(*tracked))
         guess = np.array([g.x(), g.y(), g.theta()])
         values = gtsam.Values()
         values.insert(X(n), gtsam.Pose2(*guess))
         self._edges.append((anchor, n, *offset, np.linalg.inv(offset_cov)))
-        self._track_left -= 1
         return self._new_place(t_us, code, pts, guess, factors, values)
 
     def _new_place(self, t_us, code, pts, guess, factors, values) -> int:
@@ -249,24 +250,13 @@ class GtsamBackend:
         self._n_kf += 1
         return k
 
-    def _try_reuse(
-        self,
-        t_us: int,
-        anchor: int,
-        offset: np.ndarray,
-        offset_cov: np.ndarray,
-        tracked: np.ndarray,
-        tracked_cov: np.ndarray,
-    ) -> int | None:
-        """Re-use an old place for the new keyframe if registration confirms it (see
-        ``fusion_slam.graph.place_reuse``); its keyframe id, else None.
-
-        ``offset`` / ``offset_cov``: the keyframe in the anchor's frame from the raw chain (the
-        last registration and the odometry since), which the factor to the re-used place is
-        built from. ``tracked`` / ``tracked_cov``: the same from the fused track, which seeds the
-        registration; the keyframe's stored offset is the Kalman fusion of the tracked prediction
-        with the registration (consecutive registrations are 0.3 m of accurate odometry apart,
-        so the fused offset is far smoother than any single ICP result)."""
+    def _register_revisit(
+        self, t_us: int, anchor: int, tracked: np.ndarray, tracked_cov: np.ndarray
+    ) -> tuple[int, np.ndarray, np.ndarray] | None:
+        """While localised, the old place the new keyframe revisits, confirmed by registration
+        (see ``fusion_slam.graph.place_reuse``): ``(place, rel, seed)`` -- the keyframe in the
+        place's frame as registered and as tracked (``tracked`` / ``tracked_cov``: the keyframe
+        in the anchor's frame from the fused track) -- else None."""
         if not (self._reuse.enabled and self._track_left > 0):
             return None
         pose_now = compose(self._estimate[anchor], tracked)
@@ -280,16 +270,27 @@ class GtsamBackend:
         if not res.accepted:
             log.debug("re-use of place %d rejected: %s", place, res.reason)
             return None
-        rel = res.relative_xyyaw  # the keyframe in the place's frame, as registered
-        place_kf = self._place_keyframe[place]
-        log_row = (t_us, place_kf, int(self._kf_t_us[place_kf]), *map(float, rel))
-        if self._confirmed < self.config.reuse_confirmations:
-            # not yet: the keyframe becomes a new place closed to this one (add_keyframe)
-            self._confirmed += 1
-            self._confirmation = (place, rel)
-            self._track_left = self._reuse.track_nodes + 1  # (the new place counts one off)
-            self._reused.append((*log_row, 1))
-            return None
+        return place, res.relative_xyyaw, seed
+
+    def _reuse_place(
+        self,
+        t_us: int,
+        anchor: int,
+        offset: np.ndarray,
+        offset_cov: np.ndarray,
+        tracked_cov: np.ndarray,
+        place: int,
+        rel: np.ndarray,
+        seed: np.ndarray,
+    ) -> int:
+        """Anchor the new keyframe to the registered old ``place``; its keyframe id.
+
+        ``offset`` / ``offset_cov``: the keyframe in the anchor's frame from the raw chain (the
+        last registration and the odometry since), which the factor to the re-used place is
+        built from. The keyframe's stored offset is the Kalman fusion of the tracked prediction
+        ``seed`` (covariance ``tracked_cov``) with the registration ``rel`` (consecutive
+        registrations are 0.3 m of accurate odometry apart, so the fused offset is far smoother
+        than any single ICP result)."""
         reg_cov = np.diag(self._loop_sigmas**2)
         if place != anchor:
             meas = compose(offset, inverse(rel))  # the place in the anchor's frame
@@ -309,8 +310,13 @@ class GtsamBackend:
         posterior = (np.eye(3) - gain) @ tracked_cov
         self._track_cov = 0.5 * (posterior + posterior.T)
         self._track_left = self._reuse.track_nodes
-        self._reused.append((*log_row, 0))
+        self._log_registration(t_us, place, rel, new_place=False)
         return self._push_keyframe(t_us, place, fused)
+
+    def _log_registration(self, t_us: int, place: int, rel: np.ndarray, new_place: bool) -> None:
+        place_kf = self._place_keyframe[place]
+        row = (t_us, place_kf, int(self._kf_t_us[place_kf]), *map(float, rel), int(new_place))
+        self._reused.append(row)
 
     def add_proposals(self, proposals: list[Proposal]) -> None:
         """Verify every proposal (ICP on local submaps), log it, insert the accepted ones as
