@@ -112,6 +112,7 @@ def run_sequence(
         rtf = processed_s / wall_s if wall_s > 0 else float("inf")
         ground_truth = reader.read_ground_truth()
         world_segments = reader.meta.extra.get("world_segments_m")
+        n_nodes = int(slam.backend.node_poses().shape[0])
         info = {
             "sequence": str(Path(sequence_path).resolve()),
             "sequence_name": reader.meta.name,
@@ -122,8 +123,8 @@ def run_sequence(
             "processed_s": processed_s,
             "wall_time_s": wall_s,
             "realtime_factor": rtf,
-            "n_nodes": int(slam.backend.node_poses().shape[0]),
-            "n_places": int(getattr(slam.backend, "n_places", slam.backend.node_poses().shape[0])),
+            "n_nodes": n_nodes,
+            "n_places": int(getattr(slam.backend, "n_places", n_nodes)),
             "backend_time_s": slam.backend_time_s,
             "radar_updates": slam.n_radar_updates,
             "radar_updates_without_velocity": slam.n_radar_rejected,

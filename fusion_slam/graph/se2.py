@@ -38,9 +38,8 @@ def inverse(pose: np.ndarray) -> np.ndarray:
 
 def adjoint_of_inverse(delta: np.ndarray) -> np.ndarray:
     """GTSAM's Pose2 AdjointMap of delta^-1 (local coordinates x, y, theta)."""
-    x, y, th = delta
-    c, s = math.cos(th), math.sin(th)
-    ix, iy = -c * x - s * y, s * x - c * y  # translation of the inverse
+    c, s = math.cos(delta[2]), math.sin(delta[2])
+    ix, iy, _ = inverse(delta)
     return np.array([[c, s, iy], [-s, c, -ix], [0.0, 0.0, 1.0]])
 
 

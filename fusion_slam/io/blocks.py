@@ -31,7 +31,7 @@ class BlockColumn:
         self.shape = dataset.shape
         self.dtype = dataset.dtype
         n = int(dataset.shape[0])
-        self._rows = int(dataset.chunks[0]) if dataset.chunks else max(n, 1)
+        self.chunk_rows = int(dataset.chunks[0]) if dataset.chunks else max(n, 1)
         self._lo = 0
         self._block = np.zeros((0, *dataset.shape[1:]), dtype=dataset.dtype)
 
@@ -48,15 +48,15 @@ class BlockColumn:
             return np.zeros((0, *self.shape[1:]), dtype=self.dtype)
         hi = self._lo + self._block.shape[0]
         if not (self._lo <= a and b <= hi):
-            if b - a > (_MAX_HELD_CHUNKS - 1) * self._rows:  # a bulk read, not streaming
+            if b - a > (_MAX_HELD_CHUNKS - 1) * self.chunk_rows:  # a bulk read, not streaming
                 return self._ds[a:b]
             self._load(a, b)
         return self._block[a - self._lo : b - self._lo].copy()
 
     def _load(self, a: int, b: int) -> None:
         """Hold the whole chunks covering rows ``a:b``, keeping the part already in memory."""
-        lo = a // self._rows * self._rows
-        new_hi = min(int(self.shape[0]), -(-b // self._rows) * self._rows)
+        lo = a // self.chunk_rows * self.chunk_rows
+        new_hi = min(int(self.shape[0]), -(-b // self.chunk_rows) * self.chunk_rows)
         hi = self._lo + self._block.shape[0]
         if self._lo <= lo < hi:  # moving forward: keep the chunks already decompressed
             kept = self._block[lo - self._lo :]
@@ -80,7 +80,7 @@ class SortedTimes:
     def __init__(self, dataset: h5py.Dataset, check_rows: int = 1 << 16):
         self.column = BlockColumn(dataset)
         self._n = len(self.column)
-        self.stride = self.column._rows
+        self.stride = self.column.chunk_rows
         marks, last = [], None
         step = max(self.stride, check_rows // self.stride * self.stride)
         for a in range(0, self._n, step):

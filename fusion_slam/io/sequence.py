@@ -408,10 +408,9 @@ class SequenceReader:
         if self.n_events:
             starts.append(int(self._ev["t_us"][0]))
             ends.append(int(self._ev["t_us"][-1]))
-        for t in (self.radar_frame_t_us,):
-            if t.size:
-                starts.append(int(t[0]))
-                ends.append(int(t[-1]))
+        if self.radar_frame_t_us.size:
+            starts.append(int(self.radar_frame_t_us[0]))
+            ends.append(int(self.radar_frame_t_us[-1]))
         if len(self._imu_t):
             starts.append(self._imu_t.first)
             ends.append(self._imu_t.last)
@@ -436,7 +435,7 @@ class SequenceReader:
     @property
     def imu_t_us(self) -> np.ndarray:
         """All IMU timestamps (loaded on each access; streaming reads do not need them)."""
-        return self._imu_t[0 : len(self._imu_t)] if len(self._imu_t) > 0 else np.zeros(0, np.int64)
+        return self._imu_t[:]
 
     def read_imu(self) -> ImuSamples:
         """All IMU samples (loaded: about 40 bytes per sample)."""
