@@ -6,7 +6,8 @@ front-end runs over the whole flight (1 s chunks, learning on, default config) a
 code is given to a :class:`~fusion_slam.frontends.proposals.LoopProposer`. The DVS and radar
 codes are the first 128 and last 64 elements of the fusion code: each ensemble has its own seed
 and the scaling is per element, so this is exactly what the ``dvs`` and ``radar`` modalities give
-(checked by ``tests/test_frontend_api.py``).
+(the DVS slice times ``fusion_dvs_weight``, which leaves its cosines unchanged; checked by
+``tests/test_frontend_api.py``).
 
 Ground truth: a past code j is a true revisit of code i if ``t_i - t_j >= exclude_recent_s``,
 the ground-truth positions are closer than 1 m and the yaws differ by less than 30 degrees.

@@ -126,6 +126,7 @@ def test_bad_modality_and_sizes() -> None:
         (None, "average_window_s", 0.0123, "average_window_s must span a whole number"),
         (None, "scaling", "minmax", "scaling must be one of"),
         (None, "theta_fusion", 1.5, "theta_fusion must be in"),
+        (None, "fusion_dvs_weight", 0.0, "fusion_dvs_weight must be > 0"),
     ],
 )
 def test_bad_configuration_names_the_parameter(section, key, value, message) -> None:
@@ -146,18 +147,18 @@ def test_learning_off_in_the_frontend_keeps_weights() -> None:
         np.testing.assert_array_equal(e.phi, before[k])
 
 
-def test_single_modality_codes_are_slices_of_the_fusion_code() -> None:
-    # each ensemble has its own seed and the scaling is per element (benchmarks rely on this)
+@pytest.mark.parametrize("dvs_weight", [FrontendConfig().fusion_dvs_weight, 1.0, 0.25])
+def test_single_modality_codes_are_slices_of_the_fusion_code(dvs_weight: float) -> None:
+    # each ensemble has its own seed and the scaling is per element (benchmarks rely on this);
+    # in the fusion code the DVS blocks are scaled by fusion_dvs_weight, the radar block is not
     events, frames = _sequence(1.0)
     t_end = T0 + 1_000_000
     cuts = [T0 + 500_000]
-    fusion = _run(
-        SnnFrontend(FrontendConfig(), "fusion", 86, 65, 50_000), events, frames, t_end, cuts
-    )
-    dvs = _run(SnnFrontend(FrontendConfig(), "dvs", 86, 65, 50_000), events, frames, t_end, cuts)
-    radar = _run(
-        SnnFrontend(FrontendConfig(), "radar", 86, 65, 50_000), events, frames, t_end, cuts
-    )
+    cfg = FrontendConfig(fusion_dvs_weight=dvs_weight)
+    fusion = _run(SnnFrontend(cfg, "fusion", 86, 65, 50_000), events, frames, t_end, cuts)
+    dvs = _run(SnnFrontend(cfg, "dvs", 86, 65, 50_000), events, frames, t_end, cuts)
+    radar = _run(SnnFrontend(cfg, "radar", 86, 65, 50_000), events, frames, t_end, cuts)
+    assert len(fusion) == 10
     for f, d, r in zip(fusion, dvs, radar, strict=True):
-        np.testing.assert_array_equal(f.code[:128], d.code)
+        np.testing.assert_array_equal(f.code[:128], d.code * dvs_weight)
         np.testing.assert_array_equal(f.code[128:], r.code)

@@ -99,6 +99,10 @@ class FrontendConfig:
     scaling: str = "ewma"  # online standard scaling: "welford" or "ewma" (frontends.codes)
     scaling_ewma_alpha: float = 0.01  # weight of the newest code in the "ewma" mean / variance
     scaling_eps: float = 20.0  # (ours) std floor (Hz): 2 spikes per 100 ms window
+    # (ours) factor on each DVS polarity's block of a scaled *fusion* code. Scaled elements have
+    # unit variance, so the two DVS blocks (128 elements) would weigh twice the radar's 64 in
+    # the cosine; 1/sqrt(2) gives the camera and the radar the same weight (1: plain concatenation)
+    fusion_dvs_weight: float = 0.7071067811865476
     theta_fusion: float = 0.6
     theta_dvs: float = 0.6
     theta_radar: float = 0.65
@@ -120,6 +124,7 @@ class FrontendConfig:
             code_rate_hz=self.code_rate_hz,
             top_k=self.top_k,
             scaling_eps=self.scaling_eps,
+            fusion_dvs_weight=self.fusion_dvs_weight,
         )
         _require_non_negative("frontend", exclude_recent_s=self.exclude_recent_s)
         if self.scaling not in SCALINGS:

@@ -5,7 +5,10 @@ Pipeline per 5 ms bin: DVS events -> ON / OFF spike vectors (65 x 86), radar fra
 ensemble (:mod:`~fusion_slam.frontends.snn`), which learns continually; the coding spikes are
 concatenated in the order ``[dvs+, dvs-, radar]`` (the ensembles of the modality only), averaged
 over ``average_window_s`` and sampled every ``1 / code_rate_hz`` (eq. averaged), then standard
-scaled on line (eq. stdscaling; :mod:`~fusion_slam.frontends.codes`).
+scaled on line (eq. stdscaling; :mod:`~fusion_slam.frontends.codes`). In a fusion code each DVS
+block is then multiplied by ``fusion_dvs_weight`` (default 1/sqrt(2)): every scaled element has
+unit variance, so without it the camera's two blocks would weigh twice the radar's one in the
+cosine similarity; with it both sensors weigh the same (1 is plain concatenation).
 
 Bins are ``[t0 + k bin_us, t0 + (k + 1) bin_us)`` with ``t0`` the first chunk's ``t_start_us``. A
 bin is processed once a chunk with ``t_end_us >= `` its end has arrived; data of incomplete bins
@@ -120,6 +123,10 @@ class SnnFrontend:
         self.scaler = OnlineScaler(
             self._code_size, config.scaling, config.scaling_ewma_alpha, config.scaling_eps
         )
+        self._block_weights = np.ones(self._code_size)
+        if modality == "fusion":  # the DVS blocks come first: [dvs+, dvs-, radar]
+            n_dvs_codes = self.ensembles["dvs+"].n_coding + self.ensembles["dvs-"].n_coding
+            self._block_weights[:n_dvs_codes] = config.fusion_dvs_weight
         self._t0: int | None = None
         self._bins_done = 0
         self._events = empty_events()
@@ -204,7 +211,7 @@ class SnnFrontend:
         out = []
         for bins_seen, rates in self.averager.push(counts):
             t_us = self._t0 + bins_seen * cfg.bin_us
-            out.append(PlaceCode(int(t_us), self.scaler(rates)))
+            out.append(PlaceCode(int(t_us), self.scaler(rates) * self._block_weights))
         return out
 
 
