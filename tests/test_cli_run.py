@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from fusion_slam.cli import main
+from fusion_slam.cli import expand_list_options, main
 
 
 def _last_json(text: str) -> dict:
@@ -23,9 +23,20 @@ def test_run_then_eval_json(short_seq1, tmp_path, capsys):
     assert {"mae_l_m", "mae_m_m", "ate_rmse_m", "loop_closures_false"} <= set(metrics)
 
 
+def test_list_options_take_several_values():
+    argv = ["-v", "compare", "--sequences", "seq1", "a b.h5", "--out", "x", "--theta", "-0.1",
+            "0.6", "--seeds", "0", "--seeds", "1", "--json"]  # fmt: skip
+    assert expand_list_options(argv) == [
+        "-v", "compare", "--sequences", "seq1", "--sequences", "a b.h5", "--out", "x",
+        "--theta", "-0.1", "--theta", "0.6", "--seeds", "0", "--seeds", "1", "--json",
+    ]  # fmt: skip
+    assert expand_list_options(["run", "s.h5", "--out", "d"]) == ["run", "s.h5", "--out", "d"]
+
+
 def test_compare_writes_tables(short_seq1, tmp_path, capsys):
+    # the README's form: several values after one flag
     code = main(["compare", "--out", str(tmp_path), "--sequences", str(short_seq1),
-                 "--modalities", "radar", "--backends", "gtsam", "--backends", "ratslam",
+                 "--modalities", "radar", "--backends", "gtsam", "ratslam",
                  "--jobs", "2", "--json"])  # fmt: skip
     assert code == 0
     payload = _last_json(capsys.readouterr().out)

@@ -21,10 +21,32 @@ for _optional in ("sim", "graph", "run"):
             raise
 
 
+# Options that take several values: ``--sequences seq1 seq2`` is read as
+# ``--sequences seq1 --sequences seq2`` (click options take one value per flag).
+LIST_OPTIONS = frozenset({"--sequences", "--modalities", "--backends", "--seeds", "--theta"})
+
+
+def expand_list_options(argv: list[str]) -> list[str]:
+    """Repeat a list option's flag before each of the values that follow it (up to the next
+    token starting with ``--``; a value such as ``-0.1`` is kept as a value)."""
+    out: list[str] = []
+    flag = None
+    for token in argv:
+        if token.startswith("--"):
+            flag = token if token in LIST_OPTIONS else None
+            out.append(token)
+        elif flag is not None and out[-1] != flag:
+            out.extend([flag, token])
+        else:
+            out.append(token)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: run the app, turn user errors into one line and exit 2."""
     from fusion_slam import FusionSlamError
 
+    argv = expand_list_options(sys.argv[1:] if argv is None else list(argv))
     try:
         app(args=argv, standalone_mode=False)
     except FusionSlamError as exc:
