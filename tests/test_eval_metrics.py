@@ -10,6 +10,7 @@ import pytest
 from fusion_slam.eval.align import Alignment2D
 from fusion_slam.eval.metrics import (
     MetricsError,
+    ate_rpe,
     closure_table,
     compute_metrics,
     densify_polyline,
@@ -74,12 +75,56 @@ def test_densified_path_spacing():
     np.testing.assert_allclose(dense[[0, -1]], xy[[0, -1]])
 
 
+def test_densified_path_is_the_same_in_blocks(monkeypatch):
+    import fusion_slam.eval.metrics as metrics_module
+
+    xy = np.cumsum(np.random.default_rng(1).normal(0.0, 0.03, (3001, 2)), axis=0)
+    whole = densify_polyline(xy, 0.02)
+    for block in (1, 7, 3000):
+        monkeypatch.setattr(metrics_module, "_DENSIFY_BLOCK", block)
+        np.testing.assert_array_equal(densify_polyline(xy, 0.02), whole)
+    assert whole.shape[0] > xy.shape[0]
+
+
 def test_obstacle_mae_uses_the_alignment():
     seg = [[0.0, 0.0, 4.0, 0.0]]
     align = Alignment2D(math.pi / 2, (10.0, 0.0))  # the wall becomes x = 10, y in [0, 4]
     pts = np.array([[10.3, 1.0], [9.9, 2.0]])
     assert obstacle_mae_m(pts, seg, align) == pytest.approx(0.2, abs=1e-9)
     assert obstacle_mae_m(np.zeros((0, 2)), seg, align) is None
+
+
+@pytest.mark.parametrize(("n", "delta"), [(1, 1), (2, 1), (7, 2), (1001, 1), (1001, 3)])
+def test_chunked_ate_rpe_equals_evo_on_the_whole_trajectory(n: int, delta: int):
+    from evo.core import metrics as evo_metrics
+    from evo.core.units import Unit
+
+    from fusion_slam.eval.metrics import to_evo
+
+    rng = np.random.default_rng(n + delta)
+    ref = np.zeros(n, dtype=POSE2_DTYPE)
+    ref["t_us"] = np.arange(n) * 10_000
+    ref["x_m"], ref["y_m"] = np.cumsum(rng.normal(size=n)), rng.normal(size=n)
+    ref["yaw_rad"] = rng.uniform(-3.0, 3.0, n)
+    est = ref.copy()
+    for key in ("x_m", "y_m", "yaw_rad"):
+        est[key] += rng.normal(0.0, 0.1, n)
+    ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape.process_data((to_evo(ref), to_evo(est)))
+    expected_ate = ape.get_statistic(evo_metrics.StatisticsType.rmse)
+    expected_rpe = None
+    if n > delta:
+        rpe = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=delta,
+                              delta_unit=Unit.frames, all_pairs=False)  # fmt: skip
+        rpe.process_data((to_evo(ref), to_evo(est)))
+        expected_rpe = rpe.get_statistic(evo_metrics.StatisticsType.rmse)
+    for chunk in (1, 2, 5, 64, 10**6):
+        ate, rpe_rmse = ate_rpe(est, ref, delta, chunk_poses=chunk)
+        assert ate == pytest.approx(expected_ate, rel=1e-12)
+        if expected_rpe is None:
+            assert rpe_rmse is None
+        else:
+            assert rpe_rmse == pytest.approx(expected_rpe, rel=1e-12)
 
 
 def test_trajectory_metrics_rigid_copy_and_offset():

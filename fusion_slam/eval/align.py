@@ -144,8 +144,12 @@ def interpolate_poses(poses: np.ndarray, t_us: np.ndarray) -> np.ndarray:
     poses = as_poses(poses, "reference")
     if poses.size == 0:
         raise AlignmentError("cannot interpolate an empty trajectory")
-    t_ref, first = np.unique(poses["t_us"], return_index=True)
-    ref = poses[first]
+    t_all = poses["t_us"]
+    if t_all.size > 1 and not np.all(t_all[1:] > t_all[:-1]):  # duplicates: keep the first
+        t_ref, first = np.unique(t_all, return_index=True)
+        ref = poses[first]
+    else:  # the usual case: no copy of a long (100 Hz, 30 min: 180k poses) reference
+        t_ref, ref = t_all, poses
     t = np.asarray(t_us, dtype=np.int64).reshape(-1)
     tf = (t - t_ref[0]).astype(np.float64)
     tr = (t_ref - t_ref[0]).astype(np.float64)

@@ -64,6 +64,8 @@ CLOSURE_DTYPE = np.dtype(
 
 DEFAULT_SPACING_M = 0.02
 _REVISIT_CHUNK = 2000  # nodes per KD-tree ball query in ground_truth_revisits
+_EVO_CHUNK_POSES = 4096  # poses per evo call in ate_rpe
+_DENSIFY_BLOCK = 8192  # segments per block in densify_polyline
 
 
 class MetricsError(FusionSlamError):
@@ -89,14 +91,23 @@ def densify_polyline(xy: np.ndarray, spacing_m: float = DEFAULT_SPACING_M) -> np
         raise MetricsError("spacing_m must be > 0")
     if xy.shape[0] < 2:
         return xy.copy()
+    # segment by segment in blocks, so the temporaries stay small for a long 100 Hz path
+    pieces = [
+        _densify_segments(xy[lo : lo + _DENSIFY_BLOCK + 1], spacing_m)
+        for lo in range(0, xy.shape[0] - 1, _DENSIFY_BLOCK)
+    ]
+    return np.vstack([*pieces, xy[-1:]])
+
+
+def _densify_segments(xy: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Points of the polyline ``xy`` (m >= 2 vertices) without its last vertex."""
     seg = np.diff(xy, axis=0)
     n_sub = np.maximum(1, np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / spacing_m).astype(np.int64))
     idx = np.repeat(np.arange(seg.shape[0]), n_sub)
     frac = (np.arange(idx.size) - np.repeat(np.cumsum(n_sub) - n_sub, n_sub)) / np.repeat(
         n_sub, n_sub
     )
-    out = xy[idx] + seg[idx] * frac[:, None]
-    return np.vstack([out, xy[-1:]])
+    return xy[idx] + seg[idx] * frac[:, None]
 
 
 def sample_segments(segments: Iterable, spacing_m: float = DEFAULT_SPACING_M) -> np.ndarray:
@@ -159,32 +170,50 @@ def to_evo(poses: np.ndarray):
 
 
 def ate_rpe(
-    estimate: np.ndarray, reference: np.ndarray, rpe_delta_frames: int = 1
+    estimate: np.ndarray,
+    reference: np.ndarray,
+    rpe_delta_frames: int = 1,
+    chunk_poses: int = _EVO_CHUNK_POSES,
 ) -> tuple[float, float | None]:
     """(ATE RMSE, RPE RMSE) in metres between paired pose arrays, through evo (translation part).
 
     ``reference`` must already be aligned to the estimate and sampled at its timestamps. The RPE
-    is ``None`` with fewer than ``rpe_delta_frames + 1`` poses.
+    is ``None`` with fewer than ``rpe_delta_frames + 1`` poses. evo keeps a 4 x 4 matrix object
+    per pose, so it is given ``chunk_poses`` poses at a time (rounded to whole ``delta``s); the
+    squared errors of the chunks are summed, which gives exactly the RMSE over all poses (APE:
+    disjoint chunks; RPE: evo's consecutive pairs ``(i, i + delta)``, ``i`` a multiple of
+    ``delta``, from chunks that share their boundary pose).
     """
     from evo.core import metrics as evo_metrics
     from evo.core.units import Unit
 
     if estimate.shape != reference.shape or estimate.size == 0:
         raise MetricsError("ATE/RPE need two non-empty pose arrays of the same length")
-    ref, est = to_evo(reference), to_evo(estimate)
+    if rpe_delta_frames < 1:
+        raise MetricsError(f"rpe_delta_frames must be >= 1, got {rpe_delta_frames}")
+    n, delta = estimate.size, int(rpe_delta_frames)
+    chunk = max(delta, int(chunk_poses) // delta * delta)
     ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
-    ape.process_data((ref, est))
-    ate = float(ape.get_statistic(evo_metrics.StatisticsType.rmse))
-    if estimate.size <= rpe_delta_frames:
+    ape_sq = 0.0
+    for lo in range(0, n, chunk):
+        ape.process_data((to_evo(reference[lo : lo + chunk]), to_evo(estimate[lo : lo + chunk])))
+        ape_sq += float(np.sum(np.square(ape.error)))
+    ate = math.sqrt(ape_sq / n)
+    if n <= delta:
         return ate, None
     rpe = evo_metrics.RPE(
         evo_metrics.PoseRelation.translation_part,
-        delta=rpe_delta_frames,
+        delta=delta,
         delta_unit=Unit.frames,
         all_pairs=False,
     )
-    rpe.process_data((ref, est))
-    return ate, float(rpe.get_statistic(evo_metrics.StatisticsType.rmse))
+    rpe_sq, n_pairs = 0.0, 0
+    for lo in range(0, n - delta, chunk):
+        window = slice(lo, min(n, lo + chunk + 1))
+        rpe.process_data((to_evo(reference[window]), to_evo(estimate[window])))
+        rpe_sq += float(np.sum(np.square(rpe.error)))
+        n_pairs += int(np.size(rpe.error))
+    return ate, math.sqrt(rpe_sq / n_pairs)
 
 
 # -- trajectories ----------------------------------------------------------------------------------
