@@ -4,9 +4,10 @@
 
 Each measurement runs in its own process so its peak RSS (ru_maxrss) is its own. Memory
 independence of flight length: the same pipeline on seq1's loop flown 2 laps (~2.5 min) and
-``--long-laps`` laps (24: 26 min; 28 for a 30-minute flight) in the same world, with the default graph (keyframe re-use on
-revisits, ``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose places grow with the area
-flown) and with every keyframe kept as a place (``reuse_radius_m`` = 0, for reference).
+``--long-laps`` laps (24: 26 min; 28 for a 30-minute flight) in the same world, with the default
+graph (keyframe re-use on revisits, ``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose
+places grow with the area flown) and with every keyframe kept as a place (``reuse_radius_m`` = 0,
+for reference).
 """
 
 from __future__ import annotations

@@ -129,9 +129,10 @@ def run_sequence(
             "radar_updates": slam.n_radar_updates,
             "radar_updates_without_velocity": slam.n_radar_rejected,
         }
-    similarity = _write_outputs(slam, out_dir, ground_truth, world_segments, info)
-    plot_data = _PlotData.of(slam, similarity) if plots else None
-    accepted = sum(1 for d in slam.closure_log() if d.accepted)
+    closures = slam.closure_log()
+    similarity = _write_outputs(slam, closures, out_dir, ground_truth, world_segments, info)
+    plot_data = _PlotData.of(slam, closures, similarity) if plots else None
+    accepted = sum(1 for d in closures if d.accepted)
     backend_time_s = slam.backend_time_s
     # the evaluation re-reads the outputs: release the SLAM state (graph, map, codes) first, so
     # that its memory, not more, serves the evaluation of a long flight
@@ -181,12 +182,14 @@ def _write_json(path: Path, payload: dict) -> None:
 
 def _write_outputs(
     slam: Slam,
+    closures: list,
     out_dir: Path,
     ground_truth: np.ndarray,
     world_segments: list | None,
     info: dict,
 ) -> tuple[np.ndarray, int]:
-    """Write every output file; returns the saved similarity matrix and its node step."""
+    """Write every output file (``closures``: the run's closure log); returns the saved
+    similarity matrix and its node step."""
     from fusion_slam.io.g2o import write_g2o
     from fusion_slam.io.tum import write_tum
 
@@ -202,7 +205,7 @@ def _write_outputs(
     graph = slam.backend.to_pose_graph()
     if graph.ids.size:
         write_g2o(graph, out_dir / "graph.g2o")
-    write_closures_csv(out_dir / "loop_closures.csv", slam.closure_log())
+    write_closures_csv(out_dir / "loop_closures.csv", closures)
     if hasattr(slam.backend, "place_reuses"):
         write_place_reuse_csv(out_dir / "place_reuse.csv", slam.backend.place_reuses())
     slam.obstacle_map.export(out_dir / "obstacles.ply")
@@ -247,23 +250,23 @@ class _PlotData:
     closures: list  # the closure log, query / match as rows of ``similarity``
 
     @classmethod
-    def of(cls, slam: Slam, similarity: tuple[np.ndarray, int]) -> _PlotData:
+    def of(cls, slam: Slam, closures: list, similarity: tuple[np.ndarray, int]) -> _PlotData:
         matrix, step = similarity
         rows = slam.proposer.node_ids  # (keyframes that re-used a place have no code)
-        closures = [
+        plotted = [
             dataclasses.replace(
                 d,
                 query=int(np.searchsorted(rows, d.query)) // step,
                 match=int(np.searchsorted(rows, d.match)) // step,
             )
-            for d in slam.closure_log()
+            for d in closures
         ]
         return cls(
             slam.node_trajectory(),
             slam.odometry_trajectory(),
             np.asarray(slam.obstacle_map.point_cloud().points)[:, :2].copy(),
             matrix,
-            closures,
+            plotted,
         )
 
 

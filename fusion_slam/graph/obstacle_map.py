@@ -17,6 +17,7 @@ import numpy as np
 
 from fusion_slam import FusionSlamError
 from fusion_slam.buffers import grown
+from fusion_slam.types import wrap_angle
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +113,7 @@ class ObstacleMap:
             return 0
         rows = self._rows(ids)
         old = self._poses[rows]
-        dyaw = np.abs(np.angle(np.exp(1j * (poses[:, 2] - old[:, 2]))))
+        dyaw = np.abs(wrap_angle(poses[:, 2] - old[:, 2]))
         moved = ~self._posed[rows] | (
             np.hypot(poses[:, 0] - old[:, 0], poses[:, 1] - old[:, 1]) > self.pose_tolerance_m
         )
