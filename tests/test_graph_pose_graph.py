@@ -10,7 +10,7 @@ import pytest
 from fusion_slam.config import ConfigError, GraphConfig
 from fusion_slam.graph.backend import Keyframe, Proposal
 from fusion_slam.graph.loop_verify import IcpLoopVerifier, relative_pose, transform_points
-from fusion_slam.graph.pose_graph import GraphError, GtsamBackend
+from fusion_slam.graph.pose_graph import GraphError, GtsamBackend, X
 from fusion_slam.io.g2o import read_g2o, write_g2o
 from fusion_slam.types import wrap_angle
 
@@ -388,8 +388,10 @@ def test_no_reuse_without_localisation(world):
 
 
 def test_reuse_bounds_the_graph_over_laps():
-    """Four laps make about as many places as one and a half (the graph grows with the area),
-    and the estimate is no worse than the graph of every keyframe with the same closures."""
+    """Four laps make about as many places as one and a half (the graph grows with the area), a
+    pair of places is joined by at most its odometry factor and one (fused) re-use factor, so the
+    factors do not grow with the laps either, and the estimate is no worse than the graph of every
+    keyframe with the same closures."""
     rng = np.random.default_rng(11)
     truth = truth_loop(4.0)
     scans = [scan(p, rng) for p in truth]
@@ -400,6 +402,12 @@ def test_reuse_bounds_the_graph_over_laps():
     plain = run(truth, rel, scans, forced=forced)
     print(f"{truth.shape[0]} keyframes over 4 laps ({lap} per lap): {b.n_places} places")
     assert b.n_places < 1.5 * lap
+    edges = b.to_pose_graph().edges
+    _, joins = np.unique(np.stack([edges["i"], edges["j"]], 1), axis=0, return_counts=True)
+    print(f"{edges.size} factors, at most {joins.max()} per pair of places")
+    assert joins.max() <= 2 and edges.size < 0.7 * truth.shape[0]  # one per keyframe unfused
+    isam_factors = b._isam.getFactorsUnsafe()
+    assert isam_factors.nrFactors() == b._factors.size() == edges.size + 1  # + the prior
     b.finish()
     plain.finish()
     local = in_first_frame(truth)
@@ -426,3 +434,42 @@ def test_se2_covariance_composition_matches_monte_carlo():
         xi.append(mean.localCoordinates(na.compose(nb)))
     sampled = np.cov(np.asarray(xi).T)
     np.testing.assert_allclose(compose_covariance(cov_a, b, cov_b), sampled, atol=1.5e-3)
+
+
+def test_fused_measurement_costs_what_both_factors_cost():
+    """One between factor on ``fuse_measurements(z1, I1, z2, I2)`` has the optimum and the
+    curvature of the two factors on ``z1`` and ``z2``; a measurement fused with itself keeps its
+    value and doubles its information."""
+    import gtsam
+
+    from fusion_slam.graph.se2 import fuse_measurements
+
+    z1, z2 = np.array([2.0, 0.5, 0.3]), np.array([2.03, 0.48, 0.31])
+    info1 = np.linalg.inv(np.diag([0.02, 0.01, 0.004]) ** 2)
+    info2 = np.linalg.inv(np.array([[4e-4, 1e-4, 0.0], [1e-4, 2e-4, 0.0], [0.0, 0.0, 3e-5]]))
+    z, info = fuse_measurements(z1, info1, z2, info2)
+
+    def solve(measurements):
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(
+            gtsam.PriorFactorPose2(X(0), gtsam.Pose2(), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
+        )
+        for m, i in measurements:
+            noise = gtsam.noiseModel.Gaussian.Information(i)
+            graph.add(gtsam.BetweenFactorPose2(X(0), X(1), gtsam.Pose2(*m), noise))
+        values = gtsam.Values()
+        values.insert(X(0), gtsam.Pose2())
+        values.insert(X(1), gtsam.Pose2(*z1))
+        result = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
+        pose = result.atPose2(X(1))
+        cov = gtsam.Marginals(graph, result).marginalCovariance(X(1))
+        return np.array([pose.x(), pose.y(), pose.theta()]), cov
+
+    both, cov_both = solve([(z1, info1), (z2, info2)])
+    fused, cov_fused = solve([(z, info)])
+    np.testing.assert_allclose(fused, both, atol=1e-9)
+    np.testing.assert_allclose(cov_fused, cov_both, rtol=1e-6, atol=1e-15)
+    np.testing.assert_allclose(z, both, atol=1e-9)
+    same, doubled = fuse_measurements(z1, info1, z1, info1)
+    np.testing.assert_allclose(same, z1, atol=1e-12)
+    np.testing.assert_allclose(doubled, 2 * info1)

@@ -10,7 +10,10 @@ world frame is the first node's frame). Updates are incremental (iSAM2: ``update
 *Keyframes* (the protocol's nodes, ids 0, 1, ... in time order) are either *places* -- graph
 variables, which keep their code and radar points -- or, on a revisit while localised, re-uses of
 an existing place (``fusion_slam.graph.place_reuse``): such a keyframe is anchored to the place
-with its registered offset and adds one factor, no variable. Re-use starts after
+with its registered offset and adds one factor, no variable; a factor joining two places that a
+factor from an earlier pass already joins is fused into that one (information-weighted,
+:func:`~fusion_slam.graph.se2.fuse_measurements`), so that the factors, like the variables, grow
+with the area flown and not with flight time. Re-use starts after
 ``reuse_confirmations`` consecutive registrations, each of which makes a new place with a loop
 factor to the old one. A keyframe's pose is its place's
 pose (+) its offset; a place's own keyframe has a zero offset. Without re-use (``reuse_radius_m``
@@ -40,13 +43,26 @@ from fusion_slam.config.graph import GraphConfig
 from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision, Keyframe, Proposal
 from fusion_slam.graph.loop_verify import IcpLoopVerifier, VerificationResult, relative_pose, submap
 from fusion_slam.graph.place_reuse import PlaceReuse
-from fusion_slam.graph.se2 import compose, compose_covariance, inverse
+from fusion_slam.graph.se2 import compose, compose_covariance, fuse_measurements, inverse
 from fusion_slam.io.g2o import EDGE_DTYPE, PoseGraph2D
 from fusion_slam.types import wrap_angle
 
 log = logging.getLogger(__name__)
 
 _FREE_SIGMA_M = 1e3  # position sigma of a yaw-only factor: the position is not constrained
+
+
+@dataclasses.dataclass(slots=True)
+class _PlaceLink:
+    """The factor that re-uses joined one ordered pair of places with: its measurement
+    (x, y, yaw), information (3, 3), and where it sits in the batch graph, the g2o edges and
+    iSAM2."""
+
+    measurement: np.ndarray
+    information: np.ndarray
+    graph_index: int
+    edge_index: int
+    isam_index: int
 
 
 def X(i: int) -> int:  # noqa: N802 (GTSAM's key-helper habit)
@@ -145,6 +161,7 @@ class GtsamBackend:
         self._confirmed = 0  # consecutive keyframes registered to old places
         self._reused: list[tuple] = []  # PLACE_REUSE_DTYPE rows
         self._edges: list[tuple] = []  # (i, j, dx, dy, dyaw, info) for g2o export
+        self._links: dict[tuple[int, int], _PlaceLink] = {}  # re-use factors by (anchor, place)
         self._log: list[ClosureDecision] = []
         self._closed: set[tuple[int, int]] = set()
         self._ties: dict[int, list[int]] = {}  # place -> places it has loop / heading factors to
@@ -154,6 +171,7 @@ class GtsamBackend:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.config.isam2_relinearize_threshold)
         params.relinearizeSkip = self.config.isam2_relinearize_skip
+        params.findUnusedFactorSlots = True  # a fused re-use factor takes its predecessor's slot
         return gtsam.ISAM2(params)
 
     # -- Backend protocol ----------------------------------------------------------------------
@@ -295,15 +313,7 @@ class GtsamBackend:
         if place != anchor:
             meas = compose(offset, inverse(rel))  # the place in the anchor's frame
             cov = compose_covariance(offset_cov, inverse(rel), reg_cov)
-            noise = robust_noise(
-                self.config.robust_kernel,
-                self.config.robust_kernel_param,
-                gtsam.noiseModel.Gaussian.Covariance(cov),
-            )
-            factors = gtsam.NonlinearFactorGraph()
-            factors.add(gtsam.BetweenFactorPose2(X(anchor), X(place), gtsam.Pose2(*meas), noise))
-            self._edges.append((anchor, place, *meas, np.linalg.inv(cov)))
-            self._update(factors, gtsam.Values())
+            self._link_places(anchor, place, meas, cov)
         gain = tracked_cov @ np.linalg.inv(tracked_cov + reg_cov)
         fused = compose(seed, gain @ relative_pose(seed, rel))
         self._anchor_raw, self._anchor_cov = rel, reg_cov
@@ -312,6 +322,39 @@ class GtsamBackend:
         self._track_left = self._reuse.track_nodes
         self._log_registration(t_us, place, rel, new_place=False)
         return self._push_keyframe(t_us, place, fused)
+
+    def _link_places(self, anchor: int, place: int, meas: np.ndarray, cov: np.ndarray) -> None:
+        """The re-use factor ``X(anchor) -> X(place)`` (measurement ``meas``, covariance ``cov``,
+        robust); if an earlier re-use joined the same ordered pair, its factor is replaced by the
+        fusion of both measurements, in the batch graph, the g2o edges and iSAM2 alike."""
+        info = np.linalg.inv(cov)
+        link = self._links.get((anchor, place))
+        if link is not None:
+            meas, info = fuse_measurements(link.measurement, link.information, meas, info)
+            cov = np.linalg.inv(info)
+        noise = robust_noise(
+            self.config.robust_kernel,
+            self.config.robust_kernel_param,
+            gtsam.noiseModel.Gaussian.Covariance(0.5 * (cov + cov.T)),
+        )
+        factor = gtsam.BetweenFactorPose2(X(anchor), X(place), gtsam.Pose2(*meas), noise)
+        factors = gtsam.NonlinearFactorGraph()
+        factors.add(factor)
+        edge = (anchor, place, *meas, info)
+        if link is None:
+            graph_index, edge_index = self._factors.size(), len(self._edges)
+            self._edges.append(edge)
+            (isam_index,) = self._update(factors, gtsam.Values())
+            self._links[(anchor, place)] = _PlaceLink(
+                meas, info, graph_index, edge_index, isam_index
+            )
+            return
+        self._factors.replace(link.graph_index, factor)
+        self._edges[link.edge_index] = edge
+        (link.isam_index,) = self._update(
+            factors, gtsam.Values(), remove=[link.isam_index], to_graph=False
+        )
+        link.measurement, link.information = meas, info
 
     def _log_registration(self, t_us: int, place: int, rel: np.ndarray, new_place: bool) -> None:
         place_kf = self._place_keyframe[place]
@@ -465,6 +508,8 @@ class GtsamBackend:
         self._estimate = gtsam.utilities.extractPose2(result)[:, :3].reshape(n, 3).copy()
         self._isam = self._new_isam()
         self._isam.update(self._factors, result)
+        for link in self._links.values():  # the new iSAM2 holds the batch graph's order
+            link.isam_index = link.graph_index
         log.info("batch pass over %d nodes: %.3f s", n, time.perf_counter() - started)
 
     # -- optional extras -----------------------------------------------------------------------
@@ -576,15 +621,27 @@ class GtsamBackend:
         )
         self._edges.append((m, q, 0.0, 0.0, dyaw_rad, np.diag(1.0 / self._heading_sigmas**2)))
 
-    def _update(self, factors: gtsam.NonlinearFactorGraph, values: gtsam.Values, extra: int = 0):
+    def _update(
+        self,
+        factors: gtsam.NonlinearFactorGraph,
+        values: gtsam.Values,
+        extra: int = 0,
+        remove: list[int] | None = None,
+        to_graph: bool = True,
+    ) -> list[int]:
+        """One iSAM2 update (removing the iSAM2 factor slots ``remove``) and the new estimate;
+        ``factors`` join the batch graph unless ``to_graph`` is False. Returns the iSAM2 slots
+        of ``factors``."""
         started = time.perf_counter()
-        self._isam.update(factors, values)
+        result = self._isam.update(factors, values, remove or [])
         for _ in range(extra):
             self._isam.update()
         estimate = self._isam.calculateEstimate()
         self._estimate = gtsam.utilities.extractPose2(estimate)[:, :3].reshape(-1, 3).copy()
         self.update_latencies_s.append(time.perf_counter() - started)
-        self._factors.push_back(factors)
+        if to_graph:
+            self._factors.push_back(factors)
+        return list(result.getNewFactorsIndices())
 
     def _values(self) -> gtsam.Values:
         values = gtsam.Values()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import gtsam
 import numpy as np
 
 from fusion_slam.types import wrap_angle
@@ -51,4 +52,29 @@ def compose_covariance(cov_ab: np.ndarray, pose_bc: np.ndarray, cov_bc: np.ndarr
     return 0.5 * (out + out.T)
 
 
-__all__ = ["adjoint_of_inverse", "compose", "compose_covariance", "inverse"]
+def fuse_measurements(
+    z1: np.ndarray, info1: np.ndarray, z2: np.ndarray, info2: np.ndarray, iterations: int = 5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fuse two independent measurements (x, y, yaw) of one relative pose, with information
+    matrices (3, 3) in GTSAM's local coordinates, into one: ``(z, info)`` where ``z`` minimises
+    the two between-factor costs ``|Log(z_i^-1 h)|^2_{info_i}`` (Gauss-Newton from ``z1``) and
+    ``info`` is their Hessian there. One between factor on ``z`` then has the optimum and the
+    curvature of the two factors together."""
+    measured = [gtsam.Pose2(*np.asarray(z, dtype=np.float64)) for z in (z1, z2)]
+    infos = [np.asarray(i, dtype=np.float64) for i in (info1, info2)]
+    h = measured[0]
+    for _ in range(iterations):
+        hessian, gradient = np.zeros((3, 3)), np.zeros(3)
+        for z, info in zip(measured, infos):
+            error = z.between(h)
+            jac = gtsam.Pose2.LogmapDerivative(error)  # d Log(z^-1 h Exp(d)) / dd at d = 0
+            hessian += jac.T @ info @ jac
+            gradient += jac.T @ info @ gtsam.Pose2.Logmap(error)
+        step = -np.linalg.solve(hessian, gradient)
+        h = h.compose(gtsam.Pose2.Expmap(step))
+        if np.max(np.abs(step)) < 1e-12:
+            break
+    return np.array([h.x(), h.y(), h.theta()]), 0.5 * (hessian + hessian.T)
+
+
+__all__ = ["adjoint_of_inverse", "compose", "compose_covariance", "fuse_measurements", "inverse"]
