@@ -31,11 +31,13 @@ from fusion_slam.config import SlamConfig, save_yaml, to_dict
 from fusion_slam.eval.report import CLOSURE_COLUMNS
 from fusion_slam.io.atomic import atomic_path
 from fusion_slam.io.sequence import SequenceReader
+from fusion_slam.memory import release_free_memory
 from fusion_slam.slam import Slam, check_streams
 
 log = logging.getLogger(__name__)
 
 CHUNK_US = 100_000  # stream the sequence in 100 ms windows
+TRIM_EVERY_CHUNKS = 300  # hand freed heap pages back every 30 s of flight (fusion_slam.memory)
 MAX_SIMILARITY_NODES = 1000  # side of the saved / plotted code similarity matrix
 
 
@@ -93,8 +95,10 @@ def run_sequence(
         wall_start = time.perf_counter()
         bar = _progress_bar(duration_s) if progress else None
         try:
-            for chunk in reader.iter_chunks(CHUNK_US, t0_us, t1_us + 1):
+            for k, chunk in enumerate(reader.iter_chunks(CHUNK_US, t0_us, t1_us + 1), 1):
                 slam.step(chunk)
+                if k % TRIM_EVERY_CHUNKS == 0:
+                    release_free_memory()
                 if bar is not None:
                     elapsed = time.perf_counter() - wall_start
                     sim_s = (chunk.t_end_us - t0_us) * 1e-6
@@ -108,9 +112,10 @@ def run_sequence(
             if bar is not None:
                 bar.close()
         wall_s = time.perf_counter() - wall_start
+        release_free_memory()  # before the outputs: the batch pass's temporaries
         processed_s = duration_s if complete else _processed_s(slam, t0_us)
         rtf = processed_s / wall_s if wall_s > 0 else float("inf")
-        ground_truth = reader.read_ground_truth()
+        has_ground_truth = _write_ground_truth(reader, out_dir / "ground_truth.tum")
         world_segments = reader.meta.extra.get("world_segments_m")
         n_nodes = int(slam.backend.node_poses().shape[0])
         info = {
@@ -130,7 +135,7 @@ def run_sequence(
             "radar_updates_without_velocity": slam.n_radar_rejected,
         }
     closures = slam.closure_log()
-    similarity = _write_outputs(slam, closures, out_dir, ground_truth, world_segments, info)
+    similarity = _write_outputs(slam, closures, out_dir, world_segments, info)
     plot_data = _PlotData.of(slam, closures, similarity) if plots else None
     accepted = sum(1 for d in closures if d.accepted)
     backend_time_s = slam.backend_time_s
@@ -138,12 +143,16 @@ def run_sequence(
     # that its memory, not more, serves the evaluation of a long flight
     del slam
     gc.collect()
+    release_free_memory()
     metrics = None
-    if ground_truth.size and complete:
+    if has_ground_truth and complete:
         from fusion_slam.eval.report import evaluate_run
 
         metrics = evaluate_run(out_dir)
     if plot_data is not None:
+        from fusion_slam.io.tum import read_tum
+
+        ground_truth = read_tum(out_dir / "ground_truth.tum") if has_ground_truth else None
         _write_plots(plot_data, out_dir, ground_truth, world_segments)
     return RunResult(
         out_dir=out_dir,
@@ -184,7 +193,6 @@ def _write_outputs(
     slam: Slam,
     closures: list,
     out_dir: Path,
-    ground_truth: np.ndarray,
     world_segments: list | None,
     info: dict,
 ) -> tuple[np.ndarray, int]:
@@ -198,8 +206,6 @@ def _write_outputs(
 
     tum(out_dir / "trajectory.tum", slam.node_trajectory())
     tum(out_dir / "trajectory_odometry.tum", slam.odometry_trajectory())
-    if ground_truth.size:
-        tum(out_dir / "ground_truth.tum", ground_truth)
     if world_segments:
         _write_json(out_dir / "world_segments.json", {"world_segments_m": world_segments})
     graph = slam.backend.to_pose_graph()
@@ -215,6 +221,18 @@ def _write_outputs(
             np.save(fh, similarity)
     _write_json(out_dir / "run_info.json", info)
     return similarity, step
+
+
+def _write_ground_truth(reader: SequenceReader, path: Path) -> bool:
+    """Write the sequence's ground truth (if any) as TUM; whether it had any. The poses are not
+    kept: the evaluation and the plots read the file back, so a long flight's ground truth is not
+    held twice."""
+    from fusion_slam.io.tum import write_tum
+
+    truth = reader.read_ground_truth()
+    if truth.size:
+        write_tum(path, truth["t_us"], truth["x_m"], truth["y_m"], truth["yaw_rad"])
+    return bool(truth.size)
 
 
 def write_place_reuse_csv(path: Path, reuses: np.ndarray) -> None:
@@ -271,7 +289,7 @@ class _PlotData:
 
 
 def _write_plots(
-    data: _PlotData, out_dir: Path, ground_truth: np.ndarray, world_segments: list | None
+    data: _PlotData, out_dir: Path, ground_truth: np.ndarray | None, world_segments: list | None
 ) -> None:
     from fusion_slam.eval import plots
 
@@ -284,7 +302,7 @@ def _write_plots(
         out_dir / "trajectory.png",
         data.estimate,
         data.odometry,
-        ground_truth if ground_truth.size else None,
+        ground_truth,
         alignment=alignment,
         odometry_alignment=odometry_alignment,
         world_segments=world_segments,

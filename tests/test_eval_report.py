@@ -129,10 +129,10 @@ def test_evaluate_run_without_ground_truth(tmp_path, caplog):
     assert "no ground truth" in caplog.text
 
 
-def test_private_tum_reader_matches(tmp_path):
+def test_run_trajectory_reader_round_trip(tmp_path):
     gt = _circle(50, 10_000)
     _write_tum(tmp_path / "a.tum", gt)
-    back = report._read_tum_private(tmp_path / "a.tum")
+    back = report.read_trajectory(tmp_path / "a.tum")
     np.testing.assert_array_equal(back["t_us"], gt["t_us"])
     np.testing.assert_allclose(back["yaw_rad"], gt["yaw_rad"], atol=1e-9)
     np.testing.assert_allclose(back["x_m"], gt["x_m"], atol=1e-8)

@@ -72,6 +72,31 @@ def test_bad_trajectories(tmp_path, text, expect):
         read_tum(path)
 
 
+def test_long_files_are_read_in_blocks(tmp_path):
+    """A file of several read blocks gives the planar poses of the 3-D reader, and a bad pose in
+    a later block is reported by its number in the file."""
+    from fusion_slam.io import tum
+
+    n = 2 * tum._READ_ROWS + 77
+    rng = np.random.default_rng(3)
+    quat = rng.normal(size=(n, 4))  # not normalised: both readers normalise
+    rows = np.column_stack([np.arange(n) * 0.01, rng.normal(size=(n, 3)), quat])
+    path = tmp_path / "long.tum"
+    np.savetxt(path, rows, fmt="%.9f")
+    planar = read_tum(path)
+    t_us, xyz, q = read_trajectory(path)
+    assert planar["t_us"].tolist() == t_us.tolist() == (np.arange(n) * 10_000).tolist()
+    np.testing.assert_array_equal(planar["x_m"], xyz[:, 0])
+    np.testing.assert_array_equal(planar["y_m"], xyz[:, 1])
+    np.testing.assert_array_equal(planar["yaw_rad"], yaw_from_quat(q))
+    bad = tum._READ_ROWS + 5  # 0-based row in the second block
+    rows[bad, 4:8] = 0.0
+    np.savetxt(path, rows, fmt="%.9f")
+    for reader in (read_tum, read_trajectory):
+        with pytest.raises(TrajectoryFormatError, match=f"zero quaternion at pose {bad + 1}$"):
+            reader(path)
+
+
 def test_convert_attaches_gt_and_info_reads_it(shared_data, tmp_path, capsys):
     events = shared_file(shared_data, "events/ecd/poster_rotation_events.txt")
     gt = tmp_path / "gt.tum"

@@ -33,7 +33,7 @@ from fusion_slam import FusionSlamError
 from fusion_slam.eval.metrics import compute_metrics, place_reuse_metrics
 from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision
 from fusion_slam.io.atomic import atomic_path
-from fusion_slam.types import POSE2_DTYPE
+from fusion_slam.io.tum import read_tum
 
 log = logging.getLogger(__name__)
 
@@ -68,39 +68,11 @@ class EvaluationError(FusionSlamError):
 
 
 # -- readers ---------------------------------------------------------------------------------------
-def _read_tum_private(path: Path) -> np.ndarray:
-    """TUM ``t_s x y z qx qy qz qw`` -> :data:`POSE2_DTYPE` (yaw from the quaternion)."""
-    rows = []
-    with open(path) as fh:
-        for lineno, line in enumerate(fh, 1):
-            text = line.strip()
-            if not text or text.startswith("#"):
-                continue
-            parts = text.replace(",", " ").split()
-            if len(parts) != 8:
-                raise EvaluationError(f"{path}:{lineno}: expected 8 TUM columns, got {len(parts)}")
-            try:
-                rows.append([float(v) for v in parts])
-            except ValueError:
-                raise EvaluationError(f"{path}:{lineno}: not a number in {text!r}") from None
-    data = np.array(rows, dtype=np.float64).reshape(-1, 8)
-    out = np.zeros(data.shape[0], dtype=POSE2_DTYPE)
-    out["t_us"] = np.round(data[:, 0] * 1e6).astype(np.int64)
-    out["x_m"], out["y_m"] = data[:, 1], data[:, 2]
-    qx, qy, qz, qw = data[:, 4], data[:, 5], data[:, 6], data[:, 7]
-    out["yaw_rad"] = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return out
-
-
 def read_trajectory(path: str | Path) -> np.ndarray:
     """A TUM trajectory as :data:`POSE2_DTYPE`; :class:`EvaluationError` naming the file on failure."""
     path = Path(path)
     if not path.is_file():
         raise EvaluationError(f"missing trajectory file: {path}")
-    try:
-        from fusion_slam.io.tum import read_tum
-    except ImportError:
-        read_tum = _read_tum_private
     try:
         poses = read_tum(path)
     except EvaluationError:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 from array import array
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,20 +25,35 @@ from fusion_slam.types import POSE2_DTYPE, wrap_angle
 
 log = logging.getLogger(__name__)
 _WRITE_ROWS = 10_000  # write_tum formats this many rows at a time
+_READ_ROWS = 8192  # the readers reduce this many lines at a time
 
 
 class TrajectoryFormatError(ConversionError):
     """A trajectory file is missing, malformed, has NaN or goes back in time."""
 
 
-def _read_rows(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """The file's data lines parsed line by line into compact buffers (a 30-minute 100 Hz ground
-    truth is 158k lines; no per-cell strings are kept): t_us (n,) int64 and the other 7 columns
-    (n, 7) float64. Comma-separated files have integer times in ns, TUM files in s; a time with
-    a decimal point (or an exponent) is in seconds."""
+def _read_rows(
+    path: Path, keep: Callable[[np.ndarray], np.ndarray]
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The file's data lines parsed line by line, in blocks of ``_READ_ROWS`` lines, into
+    t_us (n,) int64 and, per block, ``keep`` of the block's other 7 columns (k, 7) float64 (a
+    30-minute 100 Hz ground truth is 158k lines; no per-cell strings are kept, and a caller that
+    keeps less of each block holds less). Each block is checked for NaN and zero quaternions
+    first. Comma-separated files have integer times in ns, TUM files in s; a time with a decimal
+    point (or an exponent) is in seconds."""
     ints, seconds, values = array("q"), array("d"), array("d")
+    kept: list[np.ndarray] = []
     all_int = True
     csv = None
+
+    def flush() -> None:
+        nonlocal values
+        if values:
+            table = np.frombuffer(values, dtype=np.float64).reshape(-1, 7)
+            _check_poses(path, table, len(seconds) - table.shape[0])
+            kept.append(keep(table))
+            values = array("d")
+
     with path.open("r", encoding="utf-8") as fh:
         for line_no, line in enumerate(fh, 1):
             line = line.strip()
@@ -59,9 +75,11 @@ def _read_rows(path: Path) -> tuple[np.ndarray, np.ndarray]:
                 values.extend(float(c) for c in cells[1:])
             except (ValueError, OverflowError):
                 raise ValueError(f"line {line_no} has a value that is not a number") from None
+            if len(values) >= 7 * _READ_ROWS:
+                flush()
+    flush()
     if not seconds:
         raise TrajectoryFormatError(f"trajectory {path} holds no poses")
-    table = np.frombuffer(values, dtype=np.float64).reshape(-1, 7)
     if all_int:
         t_us = _integer_times_to_us(np.frombuffer(ints, dtype=np.int64), 1e-9 if csv else 1.0)
     else:
@@ -69,7 +87,31 @@ def _read_rows(path: Path) -> tuple[np.ndarray, np.ndarray]:
         if not np.all(np.isfinite(t)):
             raise ValueError("NaN or infinite timestamps")
         t_us = np.rint(t * 1e6).astype(np.int64)
-    return t_us, table
+    if t_us.size > 1 and np.any(np.diff(t_us) < 0):
+        k = int(np.argmax(np.diff(t_us) < 0)) + 1
+        raise TrajectoryFormatError(
+            f"trajectory {path}: timestamps go back in time at pose {k + 1}"
+        )
+    return t_us, kept
+
+
+def _check_poses(path: Path, table: np.ndarray, first: int) -> None:
+    """:class:`TrajectoryFormatError` for NaN or a zero quaternion in ``table`` (k, 7) (x y z qx
+    qy qz qw), whose first row is pose ``first`` (0-based) of the file."""
+    bad = ~np.isfinite(table).all(axis=1)
+    if bad.any():
+        raise TrajectoryFormatError(
+            f"trajectory {path}: NaN or infinite values in pose {first + int(np.argmax(bad)) + 1}"
+        )
+    zero = np.linalg.norm(table[:, 3:7], axis=1) < 1e-9
+    if zero.any():
+        raise TrajectoryFormatError(
+            f"trajectory {path}: zero quaternion at pose {first + int(np.argmax(zero)) + 1}"
+        )
+
+
+def _unit_quaternions(quat_xyzw: np.ndarray) -> np.ndarray:
+    return quat_xyzw / np.linalg.norm(quat_xyzw, axis=1)[:, None]
 
 
 def _integer_times_to_us(values: np.ndarray, integer_unit_s: float) -> np.ndarray:
@@ -80,38 +122,29 @@ def _integer_times_to_us(values: np.ndarray, integer_unit_s: float) -> np.ndarra
     return values * round(integer_unit_s * 1e6)
 
 
+def _read(path: str | Path, keep: Callable[[np.ndarray], np.ndarray]):
+    path = Path(path)
+    if not path.is_file():
+        raise TrajectoryFormatError(f"trajectory file not found: {path}")
+    try:
+        return _read_rows(path, keep)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TrajectoryFormatError(f"cannot read trajectory {path}: {exc}") from None
+    except TrajectoryFormatError:
+        raise
+    except ValueError as exc:
+        raise TrajectoryFormatError(f"trajectory {path} is malformed: {exc}") from None
+
+
 def read_trajectory(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A TUM or rpg_esim CSV trajectory -> (t_us (n,), xyz (n, 3) m, quat xyzw (n, 4)).
 
     The quaternions are normalised. Raises :class:`TrajectoryFormatError` for a missing file,
     a line without 8 columns, NaN, a zero quaternion or timestamps that go back in time.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise TrajectoryFormatError(f"trajectory file not found: {path}")
-    try:
-        t_us, table = _read_rows(path)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TrajectoryFormatError(f"cannot read trajectory {path}: {exc}") from None
-    except ValueError as exc:
-        raise TrajectoryFormatError(f"trajectory {path} is malformed: {exc}") from None
-    xyz, quat = table[:, 0:3], table[:, 3:7]
-    bad = ~np.isfinite(table).all(axis=1)
-    if bad.any():
-        raise TrajectoryFormatError(
-            f"trajectory {path}: NaN or infinite values in pose {int(np.argmax(bad)) + 1}"
-        )
-    if t_us.size > 1 and np.any(np.diff(t_us) < 0):
-        k = int(np.argmax(np.diff(t_us) < 0)) + 1
-        raise TrajectoryFormatError(
-            f"trajectory {path}: timestamps go back in time at pose {k + 1}"
-        )
-    norm = np.linalg.norm(quat, axis=1)
-    if np.any(norm < 1e-9):
-        raise TrajectoryFormatError(
-            f"trajectory {path}: zero quaternion at pose {int(np.argmax(norm < 1e-9)) + 1}"
-        )
-    return t_us, xyz.copy(), quat / norm[:, None]
+    t_us, blocks = _read(path, lambda table: table.copy())
+    table = np.concatenate(blocks)
+    return t_us, table[:, 0:3].copy(), _unit_quaternions(table[:, 3:7])
 
 
 def read_tum_3d(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -139,8 +172,22 @@ def to_pose2(t_us: np.ndarray, xyz: np.ndarray, quat_xyzw: np.ndarray) -> np.nda
 
 
 def read_tum(path: str | Path) -> np.ndarray:
-    """A TUM (or rpg_esim CSV) trajectory as planar poses (:data:`POSE2_DTYPE`)."""
-    return to_pose2(*read_trajectory(path))
+    """A TUM (or rpg_esim CSV) trajectory as planar poses (:data:`POSE2_DTYPE`); errors as
+    :func:`read_trajectory`. Each block of lines is reduced to x, y, yaw as it is read, so a long
+    ground truth costs little more than its planar poses."""
+
+    def planar(table: np.ndarray) -> np.ndarray:
+        return np.column_stack([table[:, 0:2], yaw_from_quat(_unit_quaternions(table[:, 3:7]))])
+
+    t_us, blocks = _read(path, planar)
+    out = np.zeros(t_us.shape[0], dtype=POSE2_DTYPE)
+    out["t_us"] = t_us
+    start = 0
+    for block in blocks:
+        stop = start + block.shape[0]
+        out["x_m"][start:stop], out["y_m"][start:stop], out["yaw_rad"][start:stop] = block.T
+        start = stop
+    return out
 
 
 def _format_seconds(t_us: np.ndarray) -> list[str]:
