@@ -1,10 +1,10 @@
 """End-to-end real-time factor and peak memory of the whole pipeline (learning on).
 
-    .venv/bin/python benchmarks/pipeline_speed.py [--preset seq2] [--long-laps 24] [--json]
+    .venv/bin/python benchmarks/pipeline_speed.py [--preset seq2] [--long-laps 28] [--json]
 
 Each measurement runs in its own process so its peak RSS (ru_maxrss) is its own. Memory
 independence of flight length: the same pipeline on seq1's loop flown 2 laps (~2.5 min) and
-``--long-laps`` laps (24: 26 min; 28 for a 30-minute flight) in the same world, with the default
+``--long-laps`` laps (28: a 30-minute flight) in the same world, with the default
 graph (keyframe re-use on revisits, ``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose
 places grow with the area flown) and with every keyframe kept as a place (``reuse_radius_m`` = 0,
 for reference).
@@ -67,7 +67,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--preset", default="seq2")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--long-laps", type=int, default=24)
+    parser.add_argument("--long-laps", type=int, default=28)
     parser.add_argument("--skip-long", action="store_true")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
