@@ -68,9 +68,9 @@ class GraphConfig:
     # and makes no new node: graph, map points and codes grow with the area flown instead of
     # the flight time (0 = off: every keyframe is a place). seq1 flown 24 times (26 min): 327
     # places for 3503 keyframes, peak 494 MB against 475 MB for 2 laps; 28 times (30 min): 514
-    # places, 506 MB; with every keyframe 771 MB (pipeline_speed.py, a7ced77). Fusion MAE_L on seq1 / seq2 / seq3 0.030 / 0.119 / 0.112 m
-    # (with plain concatenation, fusion_dvs_weight 1: 0.024 / 0.108 / 0.134 m; with every
-    # keyframe too: 0.024 / 0.125 / 0.119 m)
+    # places, 506 MB; with every keyframe 771 MB (pipeline_speed.py, a7ced77). Fusion MAE_L on
+    # seq1 / seq2 / seq3 0.030 / 0.119 / 0.112 m (with plain concatenation, fusion_dvs_weight 1:
+    # 0.024 / 0.108 / 0.134 m; with every keyframe too: 0.024 / 0.125 / 0.119 m)
     reuse_radius_m: float = 0.5
     # re-use starts only after this many consecutive keyframes registered to old places; each
     # of them becomes a new place with the registration as a loop closure (what the graph of
