@@ -473,3 +473,55 @@ def test_fused_measurement_costs_what_both_factors_cost():
     same, doubled = fuse_measurements(z1, info1, z1, info1)
     np.testing.assert_allclose(same, z1, atol=1e-12)
     np.testing.assert_allclose(doubled, 2 * info1)
+
+
+def test_a_missed_registration_keeps_reusing(world, monkeypatch):
+    """While localised, a keyframe whose registration fails becomes a place and the next ones
+    re-use again at once; only a lapse longer than ``reuse_track_nodes`` (localisation lost,
+    then regained by a closure) asks for new confirmations."""
+    from fusion_slam.graph.place_reuse import PlaceReuse
+
+    truth, rel, scans, lap = world
+    c = 3
+    config = dataclasses.replace(
+        GraphConfig(), reuse_confirmations=c, reuse_radius_m=0.5, reuse_min_age_s=10.0
+    )
+    real_register = PlaceReuse.register
+    now = {"k": 0}
+    failing: set[int] = set()
+
+    def register(self, *args, **kwargs):
+        res = real_register(self, *args, **kwargs)
+        return dataclasses.replace(res, accepted=False) if now["k"] in failing else res
+
+    monkeypatch.setattr(PlaceReuse, "register", register)
+
+    def fly(closures):
+        b = GtsamBackend(config)
+        for k in range(truth.shape[0]):
+            now["k"] = k
+            delta = np.zeros(3) if k == 0 else rel[k - 1]
+            b.add_keyframe(Keyframe(k * 100_000, delta, np.diag(ODO_SIGMAS**2), None, scans[k]))
+            if k in closures:
+                b.add_loop_closure(k, k - lap, relative_pose(truth[k - lap], truth[k]))
+        return b
+
+    q = lap + 5
+    rows = fly({q}).place_reuses()
+    first = int(rows["t_us"][c]) // 100_000  # the first re-use, after c confirmations
+    assert np.array_equal(rows["new_place"][: c + 1], [1] * c + [0])
+    miss = first + 3
+    track = config.reuse_track_nodes
+    lapse = range(first + 10, first + 10 + track + 3)  # longer than the track: lost
+    regained = lapse[-1] + 1
+    failing.update([miss, *lapse])
+    b = fly({q, regained})
+    rows = b.place_reuses()
+    kf = rows["t_us"] // 100_000
+    assert b.keeps_keyframe(miss) and miss not in kf  # a place, odometry only
+    after_miss = rows["new_place"][(kf > miss) & (kf < lapse[0])]
+    assert after_miss.size >= 3 and not after_miss.any()  # re-use goes on: no confirmations
+    assert all(b.keeps_keyframe(k) for k in lapse)
+    assert not ((kf >= lapse[0]) & (kf <= regained)).any()  # lost: no registration tried
+    again = rows["new_place"][kf > regained]
+    assert np.array_equal(again[: c + 1], [1] * c + [0])  # regained: confirm again

@@ -12,7 +12,12 @@ previous anchor to that node (the odometry since the anchor composed with the re
 Its radar points and place code are dropped: the place is mapped already.
 
 Re-use starts only after ``reuse_confirmations`` consecutive keyframes registered this way; until
-then each of them becomes a new place with its registration as a loop closure. Re-using from the
+then each of them becomes a new place with its registration as a loop closure. The confirmation
+holds while the back-end stays localised: a keyframe that fails to register (or has no candidate)
+becomes a new place, and the next one re-uses again without confirming anew. Only when
+localisation is lost (``reuse_track_nodes`` new nodes without a closure or re-use) must it be
+confirmed again. (Restarting the count at every miss made ten new places per miss: on a 30-minute
+flight the places grew linearly with the flight time.) Re-using from the
 first registration would tie the new trajectory to the old one at a single keyframe (the factors
 after it join old places to each other), so the heading of the path that led there would rest on
 one registration; the confirmations tie it at several, a few metres apart.

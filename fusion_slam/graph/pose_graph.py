@@ -15,7 +15,9 @@ factor from an earlier pass already joins is fused into that one (information-we
 :func:`~fusion_slam.graph.se2.fuse_measurements`), so that the factors, like the variables, grow
 with the area flown and not with flight time. Re-use starts after
 ``reuse_confirmations`` consecutive registrations, each of which makes a new place with a loop
-factor to the old one. A keyframe's pose is its place's
+factor to the old one; once confirmed it holds until localisation is lost (a keyframe that fails
+to register while localised is a new place, and the next keyframes re-use again at once). A
+keyframe's pose is its place's
 pose (+) its offset; a place's own keyframe has a zero offset. Without re-use (``reuse_radius_m``
 = 0) every keyframe is a place.
 
@@ -229,8 +231,9 @@ class GtsamBackend:
         n = len(self._times)
         factors.add(gtsam.BetweenFactorPose2(X(anchor), X(n), meas, noise))
         if revisit is None:
-            self._confirmed = 0
             self._track_left -= 1
+            if self._track_left <= 0:  # localisation lost: confirm again once it is regained
+                self._confirmed = 0
         else:  # registered to an old place before re-use starts: a new place, closed to it
             place, rel, _ = revisit
             self._confirmed += 1
