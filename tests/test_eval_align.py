@@ -17,7 +17,7 @@ from fusion_slam.eval.align import (
     interpolate_poses,
     l1_error,
 )
-from fusion_slam.types import POSE2_DTYPE
+from fusion_slam.types import POSE2_DTYPE, wrap_angle
 
 
 def _poses(t_us, x, y, yaw) -> np.ndarray:
@@ -137,3 +137,25 @@ def test_bad_inputs():
     bad["t_us"] = [5, 1]
     with pytest.raises(AlignmentError):
         associate(bad, bad)
+
+
+def test_interpolation_equals_numpy_on_the_unwrapped_yaw():
+    """Interpolating each query between its neighbours gives np.interp's x, y and unwrapped yaw
+    (clamped outside the span, the first of duplicate timestamps kept)."""
+    rng = np.random.default_rng(3)
+    for trial in range(100):
+        n = int(rng.integers(1, 40))
+        ref = np.zeros(n, dtype=POSE2_DTYPE)
+        ref["t_us"] = np.sort(rng.integers(0, 10_000_000, n))
+        if trial % 3 == 0 and n > 2:
+            ref["t_us"][1] = ref["t_us"][0]
+        ref["x_m"], ref["y_m"] = rng.normal(0.0, 5.0, (2, n))
+        ref["yaw_rad"] = wrap_angle(np.cumsum(rng.normal(0.0, 1.0, n)))
+        t = rng.integers(-1_000_000, 11_000_000, 50)
+        got = interpolate_poses(ref, t)
+        t_ref, first = np.unique(ref["t_us"], return_index=True)
+        tf, tr = (t - t_ref[0]).astype(float), (t_ref - t_ref[0]).astype(float)
+        for name in ("x_m", "y_m"):
+            np.testing.assert_allclose(got[name], np.interp(tf, tr, ref[name][first]), atol=1e-12)
+        yaw = np.interp(tf, tr, np.unwrap(ref["yaw_rad"][first]))
+        np.testing.assert_allclose(wrap_angle(got["yaw_rad"] - yaw), 0.0, atol=1e-12)

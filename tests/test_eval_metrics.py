@@ -19,6 +19,7 @@ from fusion_slam.eval.metrics import (
     mae_m,
     nearest_l1,
     obstacle_mae_m,
+    path_mae_m,
     place_reuse_metrics,
     sample_segments,
     trajectory_metrics,
@@ -84,6 +85,27 @@ def test_densified_path_is_the_same_in_blocks(monkeypatch):
         monkeypatch.setattr(metrics_module, "_DENSIFY_BLOCK", block)
         np.testing.assert_array_equal(densify_polyline(xy, 0.02), whole)
     assert whole.shape[0] > xy.shape[0]
+
+
+def test_path_mae_m_in_blocks_equals_the_whole_path(monkeypatch):
+    """MAE_M against the aligned, densified path, block by block, is MAE_M against the whole."""
+    import fusion_slam.eval.metrics as metrics_module
+
+    rng = np.random.default_rng(2)
+    path = np.zeros(2001, dtype=POSE2_DTYPE)
+    path["t_us"] = np.arange(path.size) * 10_000
+    path["x_m"], path["y_m"] = np.cumsum(rng.normal(0.0, 0.03, (2, path.size)), axis=1)
+    alignment = Alignment2D(0.7, (1.5, -2.0))
+    points = alignment.apply_xy(np.column_stack([path["x_m"], path["y_m"]])[::7])
+    points += rng.normal(0.0, 0.2, points.shape)
+    whole_path = densify_polyline(alignment.apply_xy(np.column_stack([path["x_m"], path["y_m"]])))
+    whole = mae_m(points, whole_path)
+    for block in (1, 13, 5000):
+        monkeypatch.setattr(metrics_module, "_PATH_BLOCK", block)
+        assert path_mae_m(points, path, alignment) == pytest.approx(whole, rel=1e-12)
+    assert whole > 0.05
+    with pytest.raises(MetricsError, match="at least one"):
+        path_mae_m(np.zeros((0, 2)), path, alignment)
 
 
 def test_obstacle_mae_uses_the_alignment():

@@ -151,13 +151,20 @@ def interpolate_poses(poses: np.ndarray, t_us: np.ndarray) -> np.ndarray:
     else:  # the usual case: no copy of a long (100 Hz, 30 min: 180k poses) reference
         t_ref, ref = t_all, poses
     t = np.asarray(t_us, dtype=np.int64).reshape(-1)
-    tf = (t - t_ref[0]).astype(np.float64)
-    tr = (t_ref - t_ref[0]).astype(np.float64)
+    # each query between its two neighbours only (what np.interp on the unwrapped yaw gives,
+    # to rounding), so no temporary of the reference's length is made
+    hi = np.clip(np.searchsorted(t_ref, t, side="right"), 1, max(t_ref.size - 1, 1))
+    lo = hi - 1
+    hi = np.minimum(hi, t_ref.size - 1)
+    span = (t_ref[hi] - t_ref[lo]).astype(np.float64)
+    frac = np.clip((t - t_ref[lo]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
     out = np.zeros(t.size, dtype=POSE2_DTYPE)
     out["t_us"] = t
-    out["x_m"] = np.interp(tf, tr, ref["x_m"])
-    out["y_m"] = np.interp(tf, tr, ref["y_m"])
-    out["yaw_rad"] = wrap_angle(np.interp(tf, tr, np.unwrap(ref["yaw_rad"])))
+    for n in ("x_m", "y_m"):
+        a, b = ref[n][lo], ref[n][hi]
+        out[n] = a + frac * (b - a)
+    yaw_lo = ref["yaw_rad"][lo]
+    out["yaw_rad"] = wrap_angle(yaw_lo + frac * wrap_angle(ref["yaw_rad"][hi] - yaw_lo))
     return out
 
 

@@ -63,9 +63,11 @@ CLOSURE_DTYPE = np.dtype(
 )
 
 DEFAULT_SPACING_M = 0.02
-_REVISIT_CHUNK = 2000  # nodes per KD-tree ball query in ground_truth_revisits
+_REVISIT_CHUNK = 256  # nodes per KD-tree ball query in ground_truth_revisits (the lists of
+# neighbours hold Python ints: a route flown 28 times has ~100 per node)
 _EVO_CHUNK_POSES = 4096  # poses per evo call in ate_rpe
 _DENSIFY_BLOCK = 8192  # segments per block in densify_polyline
+_PATH_BLOCK = 16384  # path segments per KD-tree in path_mae_m
 
 
 class MetricsError(FusionSlamError):
@@ -148,6 +150,32 @@ def mae_m(points_xy: np.ndarray, reference_xy: np.ndarray) -> float:
     if d.size == 0:
         raise MetricsError("MAE_M needs at least one estimated point")
     return float(d.mean())
+
+
+def path_mae_m(
+    points_xy: np.ndarray,
+    path_poses: np.ndarray,
+    alignment: Alignment2D,
+    spacing_m: float = DEFAULT_SPACING_M,
+) -> float:
+    """MAE_M of ``points_xy`` against the path of ``path_poses`` (the ground truth, a pose array),
+    aligned by ``alignment`` and densified to ``spacing_m``: ``mae_m(points_xy,
+    densify_polyline(alignment.apply_xy(positions(path_poses)), spacing_m))``, computed over
+    blocks of the path (each aligned, densified and searched with its own KD-tree; the nearest
+    point is the nearest of the blocks' nearest), so that a long 100 Hz path never makes
+    path-sized temporaries."""
+    pts = _points(points_xy, "points")
+    if pts.shape[0] == 0:
+        raise MetricsError("MAE_M needs at least one estimated point")
+    n = int(np.asarray(path_poses).shape[0])
+    if n == 0:
+        raise MetricsError("the reference point set is empty")
+    best = np.full(pts.shape[0], np.inf)
+    for lo in range(0, max(n - 1, 1), _PATH_BLOCK):
+        block = positions(path_poses[lo : lo + _PATH_BLOCK + 1])
+        dense = densify_polyline(alignment.apply_xy(block), spacing_m)
+        np.minimum(best, nearest_l1(pts, dense), out=best)
+    return float(best.mean())
 
 
 def mae_l(estimate_xy: np.ndarray, gt_xy: np.ndarray, alignment: Alignment2D) -> float:
@@ -242,10 +270,9 @@ def trajectory_metrics(
         umeyama = None
     gt_aligned = alignment.apply_poses(gt)
     ate, rpe = ate_rpe(est, gt_aligned, rpe_delta_frames)
-    path = densify_polyline(alignment.apply_xy(positions(ground_truth)), spacing_m)
     return {
         "mae_l_m": mae_l(est_xy, gt_xy, alignment),
-        "mae_m_m": mae_m(est_xy, path),
+        "mae_m_m": path_mae_m(est_xy, ground_truth, alignment, spacing_m),
         "ate_rmse_m": ate,
         "rpe_rmse_m": rpe,
         "umeyama_mae_l_m": umeyama,
