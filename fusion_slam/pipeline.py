@@ -10,13 +10,15 @@
 - ``config.yaml`` (the full config used) and ``run_info.json`` (timing, ``complete`` flag);
 - ``metrics.json`` when ground truth exists, and PNG plots.
 
-Every file is written under a temporary name and renamed. A run interrupted by Ctrl-C still
-writes what it has, with ``complete: false`` in ``run_info.json``.
+Every file is written under a temporary name and renamed. The three logs that grow with the
+flight time (dense odometry, closure verdicts, re-use rows) are streamed to their temporary files
+as the run goes (``fusion_slam.io.run_log``), so that the run's memory does not grow with them.
+A run interrupted by Ctrl-C still writes what it has, with ``complete: false`` in
+``run_info.json``.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import gc
 import json
@@ -28,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from fusion_slam.config import SlamConfig, save_yaml, to_dict
-from fusion_slam.eval.report import CLOSURE_COLUMNS
 from fusion_slam.io.atomic import atomic_path
+from fusion_slam.io.run_log import CLOSURES_FILE, ODOMETRY_FILE, RunLogWriter
 from fusion_slam.io.sequence import SequenceReader
 from fusion_slam.memory import release_free_memory
 from fusion_slam.slam import Slam, check_streams
@@ -86,7 +88,8 @@ def run_sequence(
             },
         )
         save_yaml(config, out_dir / "config.yaml")
-        slam = Slam(config, reader.meta, _radar_period_us(reader))
+        slam = Slam(config, reader.meta, _radar_period_us(reader), keep_history=False)
+        logs = RunLogWriter(out_dir, reuse_log=hasattr(slam.backend, "place_reuses"))
         t0_us, t1_us = reader.time_range_us()
         if max_duration_s is not None:
             t1_us = min(t1_us, t0_us + int(max_duration_s * 1e6))
@@ -96,7 +99,8 @@ def run_sequence(
         bar = _progress_bar(duration_s) if progress else None
         try:
             for k, chunk in enumerate(reader.iter_chunks(CHUNK_US, t0_us, t1_us + 1), 1):
-                slam.step(chunk)
+                step = slam.step(chunk)
+                logs.write(step.odometry, step.decisions, step.reuses)
                 if k % TRIM_EVERY_CHUNKS == 0:
                     release_free_memory()
                 if bar is not None:
@@ -104,16 +108,22 @@ def run_sequence(
                     sim_s = (chunk.t_end_us - t0_us) * 1e-6
                     bar.update(round(sim_s - bar.n, 3))
                     bar.set_postfix(rtf=f"{sim_s / max(elapsed, 1e-9):.1f}x", refresh=False)
-            slam.finish()
+            step = slam.finish()
+            logs.write(step.odometry, step.decisions, step.reuses)
         except KeyboardInterrupt:
             complete = False
             log.warning("interrupted: writing the outputs so far, marked incomplete")
+        except BaseException:
+            logs.discard()
+            raise
         finally:
             if bar is not None:
                 bar.close()
+        logs.close()
         wall_s = time.perf_counter() - wall_start
         release_free_memory()  # before the outputs: the batch pass's temporaries
-        processed_s = duration_s if complete else _processed_s(slam, t0_us)
+        last_us = logs.last_odometry_t_us
+        processed_s = duration_s if complete or last_us is None else (last_us - t0_us) * 1e-6
         rtf = processed_s / wall_s if wall_s > 0 else float("inf")
         has_ground_truth = _write_ground_truth(reader, out_dir / "ground_truth.tum")
         world_segments = reader.meta.extra.get("world_segments_m")
@@ -134,10 +144,8 @@ def run_sequence(
             "radar_updates": slam.n_radar_updates,
             "radar_updates_without_velocity": slam.n_radar_rejected,
         }
-    closures = slam.closure_log()
-    similarity = _write_outputs(slam, closures, out_dir, world_segments, info)
-    plot_data = _PlotData.of(slam, closures, similarity) if plots else None
-    accepted = sum(1 for d in closures if d.accepted)
+    similarity = _write_outputs(slam, out_dir, world_segments, info)
+    plot_data = _PlotData.of(slam, similarity) if plots else None
     backend_time_s = slam.backend_time_s
     # the evaluation re-reads the outputs: release the SLAM state (graph, map, codes) first, so
     # that its memory, not more, serves the evaluation of a long flight
@@ -161,15 +169,10 @@ def run_sequence(
         wall_time_s=wall_s,
         realtime_factor=rtf,
         n_nodes=info["n_nodes"],
-        n_closures_accepted=accepted,
+        n_closures_accepted=logs.n_accepted,
         backend_time_s=backend_time_s,
         metrics=metrics,
     )
-
-
-def _processed_s(slam: Slam, t0_us: int) -> float:
-    odo = slam.odometry_trajectory()
-    return float((odo["t_us"][-1] - t0_us) * 1e-6) if odo.size else 0.0
 
 
 def _progress_bar(duration_s: float):
@@ -190,14 +193,10 @@ def _write_json(path: Path, payload: dict) -> None:
 
 
 def _write_outputs(
-    slam: Slam,
-    closures: list,
-    out_dir: Path,
-    world_segments: list | None,
-    info: dict,
+    slam: Slam, out_dir: Path, world_segments: list | None, info: dict
 ) -> tuple[np.ndarray, int]:
-    """Write every output file (``closures``: the run's closure log); returns the saved
-    similarity matrix and its node step."""
+    """Write the output files that hold the final state (the streamed logs are written
+    already); returns the saved similarity matrix and its node step."""
     from fusion_slam.io.g2o import write_g2o
     from fusion_slam.io.tum import write_tum
 
@@ -205,15 +204,11 @@ def _write_outputs(
         write_tum(path, traj["t_us"], traj["x_m"], traj["y_m"], traj["yaw_rad"])
 
     tum(out_dir / "trajectory.tum", slam.node_trajectory())
-    tum(out_dir / "trajectory_odometry.tum", slam.odometry_trajectory())
     if world_segments:
         _write_json(out_dir / "world_segments.json", {"world_segments_m": world_segments})
     graph = slam.backend.to_pose_graph()
     if graph.ids.size:
         write_g2o(graph, out_dir / "graph.g2o")
-    write_closures_csv(out_dir / "loop_closures.csv", closures)
-    if hasattr(slam.backend, "place_reuses"):
-        write_place_reuse_csv(out_dir / "place_reuse.csv", slam.backend.place_reuses())
     slam.obstacle_map.export(out_dir / "obstacles.ply")
     similarity, step = similarity_for_plot(slam)
     with atomic_path(out_dir / "similarity.npy") as tmp:
@@ -235,63 +230,47 @@ def _write_ground_truth(reader: SequenceReader, path: Path) -> bool:
     return bool(truth.size)
 
 
-def write_place_reuse_csv(path: Path, reuses: np.ndarray) -> None:
-    """Keyframes that re-used a place (``PLACE_REUSE_DTYPE`` columns)."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(reuses.dtype.names)
-            writer.writerows(r.tolist() for r in reuses)
-
-
-def write_closures_csv(path: Path, decisions: list) -> None:
-    """Every proposal with its verdict (``accepted`` as 0/1)."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(CLOSURE_COLUMNS)
-            for d in decisions:
-                row = dataclasses.asdict(d)
-                row["accepted"] = int(bool(row["accepted"]))
-                row["heading_only"] = int(bool(row["heading_only"]))
-                writer.writerow([row[c] for c in CLOSURE_COLUMNS])
-
-
 @dataclass(frozen=True)
 class _PlotData:
-    """What the plots need from a finished run (kept when the SLAM state is released)."""
+    """What the plots need from a finished run's state (kept when the SLAM state is released;
+    the streamed odometry and closure log are read back from the run folder)."""
 
     estimate: np.ndarray  # POSE2 keyframe trajectory
-    odometry: np.ndarray  # POSE2 dense EKF trajectory
     map_xy: np.ndarray  # (n, 2) obstacle cloud as exported
     similarity: np.ndarray  # as saved in similarity.npy: rows are every step-th code
-    closures: list  # the closure log, query / match as rows of ``similarity``
+    step: int
+    code_nodes: np.ndarray  # node id of each code row (keyframes that re-used a place have none)
 
     @classmethod
-    def of(cls, slam: Slam, closures: list, similarity: tuple[np.ndarray, int]) -> _PlotData:
+    def of(cls, slam: Slam, similarity: tuple[np.ndarray, int]) -> _PlotData:
         matrix, step = similarity
-        rows = slam.proposer.node_ids  # (keyframes that re-used a place have no code)
-        plotted = [
+        return cls(
+            slam.node_trajectory(),
+            np.asarray(slam.obstacle_map.point_cloud().points)[:, :2].copy(),
+            matrix,
+            step,
+            slam.proposer.node_ids,
+        )
+
+    def closures_as_rows(self, closures: list) -> list:
+        """The closure log with query / match as rows of ``similarity``."""
+        rows = self.code_nodes
+        return [
             dataclasses.replace(
                 d,
-                query=int(np.searchsorted(rows, d.query)) // step,
-                match=int(np.searchsorted(rows, d.match)) // step,
+                query=int(np.searchsorted(rows, d.query)) // self.step,
+                match=int(np.searchsorted(rows, d.match)) // self.step,
             )
             for d in closures
         ]
-        return cls(
-            slam.node_trajectory(),
-            slam.odometry_trajectory(),
-            np.asarray(slam.obstacle_map.point_cloud().points)[:, :2].copy(),
-            matrix,
-            plotted,
-        )
 
 
 def _write_plots(
     data: _PlotData, out_dir: Path, ground_truth: np.ndarray | None, world_segments: list | None
 ) -> None:
     from fusion_slam.eval import plots
+    from fusion_slam.eval.report import read_closures
+    from fusion_slam.io.tum import read_tum
 
     metrics_path = out_dir / "metrics.json"
     alignment = odometry_alignment = None
@@ -301,7 +280,7 @@ def _write_plots(
     plots.plot_trajectories(
         out_dir / "trajectory.png",
         data.estimate,
-        data.odometry,
+        read_tum(out_dir / ODOMETRY_FILE),
         ground_truth,
         alignment=alignment,
         odometry_alignment=odometry_alignment,
@@ -314,7 +293,8 @@ def _write_plots(
         world_segments,
         alignment=alignment,
     )
-    plots.plot_similarity_matrix(out_dir / "similarity.png", data.similarity, data.closures)
+    closures = data.closures_as_rows(read_closures(out_dir / CLOSURES_FILE))
+    plots.plot_similarity_matrix(out_dir / "similarity.png", data.similarity, closures)
 
 
 def similarity_for_plot(slam: Slam, max_nodes: int = MAX_SIMILARITY_NODES) -> tuple:

@@ -12,7 +12,10 @@ Per chunk (:class:`fusion_slam.types.SensorChunk`):
 6. the obstacle map re-projects the nodes the back-end moved.
 
 The state is inspectable between steps (``node_poses``, ``odometry``, ``closure_log``); the
-pipeline (``fusion_slam.pipeline``) handles reading, progress and outputs.
+pipeline (``fusion_slam.pipeline``) handles reading, progress and outputs. Every step also hands
+out what it logged (:class:`StepResult`: dense odometry poses, verdicts, re-use rows). With
+``keep_history=False`` the algorithm keeps none of these logs, so that its memory does not grow
+with the flight time: the pipeline streams them to disk.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import numpy as np
 from fusion_slam import FusionSlamError
 from fusion_slam.buffers import grown
 from fusion_slam.config import SlamConfig
-from fusion_slam.graph.backend import Backend, ClosureDecision, Keyframe
+from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, Backend, ClosureDecision, Keyframe
 from fusion_slam.types import POSE2_DTYPE, SensorChunk, SequenceMeta
 
 log = logging.getLogger(__name__)
@@ -128,18 +131,32 @@ def _inverse_transform_points(points_xy: np.ndarray, pose_xyyaw: np.ndarray) -> 
     return (points_xy - pose_xyyaw[:2]) @ rot
 
 
+def _no_rows(dtype: np.dtype) -> np.ndarray:
+    return np.zeros(0, dtype=dtype)
+
+
 @dataclass
 class StepResult:
-    """What one step added: new node ids and the verdicts on proposals made in this step."""
+    """What one step added: new node ids, the verdicts on proposals made in this step, the dense
+    EKF poses of its radar frames (:data:`POSE2_DTYPE`) and the keyframes it registered to old
+    places (:data:`PLACE_REUSE_DTYPE`; gtsam back-end)."""
 
     new_nodes: list[int] = field(default_factory=list)
     decisions: list[ClosureDecision] = field(default_factory=list)
+    odometry: np.ndarray = field(default_factory=lambda: _no_rows(POSE2_DTYPE))
+    reuses: np.ndarray = field(default_factory=lambda: _no_rows(PLACE_REUSE_DTYPE))
 
 
 class Slam:
     """DVS + radar + gyro SLAM: front-end codes, EKF odometry, a back-end and the obstacle map."""
 
-    def __init__(self, config: SlamConfig, meta: SequenceMeta, radar_frame_period_us: int):
+    def __init__(
+        self,
+        config: SlamConfig,
+        meta: SequenceMeta,
+        radar_frame_period_us: int,
+        keep_history: bool = True,
+    ):
         from fusion_slam.graph.ekf import RadarGyroEkf
         from fusion_slam.graph.obstacle_map import ObstacleMap
 
@@ -167,9 +184,13 @@ class Slam:
             pose_tolerance_rad=g.map_pose_tolerance_rad,
         )
         self._pending_points: list[np.ndarray] = []  # in the last keyframe's frame
-        self._odometry = np.zeros(4096, dtype=POSE2_DTYPE)  # dense EKF poses, doubling buffer
+        self.keep_history = bool(keep_history)
+        self._odometry = np.zeros(4096 if keep_history else 0, dtype=POSE2_DTYPE)  # dense EKF
         self._n_odometry = 0
+        self._step_odometry: list[tuple] = []
         self._n_decisions = 0
+        self._n_reuses = 0
+        self.last_odometry_t_us: int | None = None
         self._has_keyframe = False
         self.n_radar_updates = 0
         self.n_radar_rejected = 0
@@ -186,6 +207,7 @@ class Slam:
         timeline = [(c.t_us, 0, c) for c in codes] + [(f.t_us, 1, f) for f in chunk.radar_frames]
         timeline.sort(key=lambda item: (item[0], item[1]))
         result = StepResult()
+        self._step_odometry = []
         g0 = 0
         for t_us, kind, item in timeline:
             g1 = int(np.searchsorted(gyro_t, t_us, side="left"))
@@ -198,6 +220,8 @@ class Slam:
                 self._code_sample(t_us, item.code, result)
         if g0 < gyro_t.size:
             self.ekf.predict_gyro(gyro_t[g0:], gyro_z[g0:])
+        if self._step_odometry:
+            result.odometry = np.array(self._step_odometry, dtype=POSE2_DTYPE)
         return result
 
     def _radar_frame(self, t_us: int, detections: np.ndarray) -> None:
@@ -205,9 +229,13 @@ class Slam:
         self.n_radar_updates += 1
         if measurement is None:
             self.n_radar_rejected += 1
-        self._odometry = grown(self._odometry, self._n_odometry + 1)
-        self._odometry[self._n_odometry] = (t_us, *(float(v) for v in self.ekf.pose_xyyaw))
-        self._n_odometry += 1
+        row = (t_us, *(float(v) for v in self.ekf.pose_xyyaw))
+        self._step_odometry.append(row)
+        self.last_odometry_t_us = int(t_us)
+        if self.keep_history:
+            self._odometry = grown(self._odometry, self._n_odometry + 1)
+            self._odometry[self._n_odometry] = row
+            self._n_odometry += 1
         points = _body_points_xy(detections, self.radar_to_body)
         if points.shape[0] and self._has_keyframe:
             delta = np.asarray(self.ekf.delta_since_keyframe(), dtype=np.float64)
@@ -238,22 +266,39 @@ class Slam:
         elif self._view is None:  # RatSLAM matches views itself; keep codes for the plots
             self.proposer.add(node, t_us, code, propose=False)
         self.backend_time_s += time.perf_counter() - started
-        decisions = self.backend.closure_log(self._n_decisions)  # this keyframe's verdicts
+        self._hand_off(result)
+        self._reproject()
+
+    def _hand_off(self, result: StepResult) -> None:
+        """Move the back-end's new verdicts and re-use rows into ``result`` (and, without
+        ``keep_history``, out of the back-end)."""
+        decisions = self.backend.closure_log(self._n_decisions)
         result.decisions.extend(decisions)
         self._n_decisions += len(decisions)
-        self._reproject()
+        if hasattr(self.backend, "place_reuses"):
+            rows = self.backend.place_reuses(self._n_reuses)
+            if rows.size:
+                result.reuses = np.concatenate([result.reuses, rows])
+                self._n_reuses += rows.size
+                if not self.keep_history:
+                    self.backend.forget_place_reuses(self._n_reuses)
+        if not self.keep_history:
+            self.backend.forget_log(self._n_decisions)
 
     def _reproject(self) -> None:
         poses = self.backend.node_poses()
         if poses.shape[0]:
             self.obstacle_map.update_poses(np.arange(poses.shape[0]), poses)
 
-    def finish(self) -> None:
-        """Final optimisation and map re-projection."""
+    def finish(self) -> StepResult:
+        """Final optimisation and map re-projection; returns what it logged (if anything)."""
         started = time.perf_counter()
         self.backend.finish()
         self.backend_time_s += time.perf_counter() - started
+        result = StepResult()
+        self._hand_off(result)
         self._reproject()
+        return result
 
     # -- state -------------------------------------------------------------------------------
     def node_trajectory(self) -> np.ndarray:
@@ -266,8 +311,16 @@ class Slam:
 
     def odometry_trajectory(self) -> np.ndarray:
         """Dense EKF (odometry-only) poses at every radar frame, :data:`POSE2_DTYPE`."""
+        self._check_history("odometry_trajectory")
         return self._odometry[: self._n_odometry].copy()
 
     def closure_log(self) -> list[ClosureDecision]:
         """Every proposal with its verdict."""
+        self._check_history("closure_log")
         return self.backend.closure_log()
+
+    def _check_history(self, what: str) -> None:
+        if not self.keep_history:
+            raise SlamError(
+                f"{what}: this Slam hands its logs out with every step (keep_history=False)"
+            )

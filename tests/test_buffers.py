@@ -1,6 +1,8 @@
-"""The doubling buffer helper shared by the pose graph, the proposer, the map and the odometry."""
+"""The doubling buffer helper shared by the pose graph, the proposer, the map and the odometry,
+and the hand-off log of the back-ends."""
 
 import numpy as np
+import pytest
 
 from fusion_slam.buffers import grown
 
@@ -26,3 +28,22 @@ def test_appending_through_grown_is_amortised():
         buf = new
         buf[n] = n
     assert np.array_equal(buf[:10_000], np.arange(10_000)) and copies <= 10
+
+
+def test_hand_off_log_keeps_absolute_indices():
+    from fusion_slam.buffers import HandOffLog
+
+    log: HandOffLog[int] = HandOffLog()
+    for k in range(5):
+        log.append(k)
+    assert len(log) == 5 and log.since(2) == [2, 3, 4]
+    log.forget(3)
+    assert len(log) == 5 and log.since(3) == [3, 4] and log.since(5) == []
+    log.append(5)
+    assert log.since(4) == [4, 5]
+    log.forget(1)  # already gone: nothing changes
+    assert log.since(3) == [3, 4, 5]
+    with pytest.raises(ValueError, match="handed off"):
+        log.since(2)
+    log.forget(100)
+    assert len(log) == 6 and log.since(6) == []

@@ -525,3 +525,22 @@ def test_a_missed_registration_keeps_reusing(world, monkeypatch):
     assert not ((kf >= lapse[0]) & (kf <= regained)).any()  # lost: no registration tried
     again = rows["new_place"][kf > regained]
     assert np.array_equal(again[: c + 1], [1] * c + [0])  # regained: confirm again
+
+
+def test_place_reuse_rows_are_handed_off(world):
+    """``place_reuses(start)`` counts from the first row; ``forget_place_reuses`` drops the rows
+    a consumer took, and ``forget_log`` the verdicts, without changing what comes next."""
+    truth, rel, scans, lap = world
+    q = lap + 5
+    b = run(truth, rel, scans, forced=[(q, 5, relative_pose(truth[5], truth[q]))], reuse=True)
+    rows = b.place_reuses()
+    n, k = b.n_place_reuses, rows.size // 2
+    assert n == rows.size > 10
+    b.forget_place_reuses(k)
+    assert np.array_equal(b.place_reuses(k), rows[k:]) and b.n_place_reuses == n
+    with pytest.raises(ValueError, match="handed off"):
+        b.place_reuses(0)
+    n_log = len(b.closure_log())
+    b.forget_log(n_log)
+    b.add_proposals([Proposal(truth.shape[0] - 1, 3, 0.9)])
+    assert len(b.closure_log(n_log)) == 1 and b.closure_log(n_log)[0].query == truth.shape[0] - 1

@@ -83,6 +83,34 @@ def test_results_do_not_depend_on_chunking(short_seq1):
     np.testing.assert_allclose(a["x_m"], b["x_m"], atol=1e-6)
 
 
+def test_without_history_the_steps_hand_out_every_log(short_seq1):
+    """``keep_history=False``: the steps hand out the same odometry, verdicts and re-use rows
+    that a Slam keeping its history holds at the end, and the back-end keeps none of them."""
+    config = SlamConfig(modality="radar")
+    runs = []
+    for keep in (True, False):
+        with SequenceReader(short_seq1) as reader:
+            slam = Slam(config, reader.meta, 50_000, keep_history=keep)
+            steps = [slam.step(c) for c in reader.iter_chunks(100_000)] + [slam.finish()]
+        runs.append((slam, steps))
+    (kept, _), (handed, steps) = runs
+    odometry = np.concatenate([s.odometry for s in steps])
+    assert np.array_equal(odometry, kept.odometry_trajectory()) and odometry.size > 100
+    decisions = [d for s in steps for d in s.decisions]
+    assert len(decisions) > 0
+    assert [(d.query, d.match, d.accepted) for d in decisions] == [
+        (d.query, d.match, d.accepted) for d in kept.closure_log()
+    ]
+    assert handed.backend.closure_log(len(decisions)) == []  # nothing kept
+    with pytest.raises(ValueError, match="handed off"):
+        handed.backend.closure_log(0)
+    with pytest.raises(SlamError, match="keep_history"):
+        handed.odometry_trajectory()
+    with pytest.raises(SlamError, match="keep_history"):
+        handed.closure_log()
+    assert np.array_equal(handed.node_trajectory(), kept.node_trajectory())
+
+
 def test_missing_stream_is_named(short_seq1, tmp_path):
     radar_only = write_radar_imu_copy(
         short_seq1, tmp_path / "radar_only.h5", sensor_width=0, sensor_height=0

@@ -33,27 +33,11 @@ from fusion_slam import FusionSlamError
 from fusion_slam.eval.metrics import compute_metrics, place_reuse_metrics
 from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision
 from fusion_slam.io.atomic import atomic_path
+from fusion_slam.io.run_log import CLOSURE_COLUMNS
 from fusion_slam.io.tum import read_tum
 
 log = logging.getLogger(__name__)
 
-CLOSURE_COLUMNS = (
-    "query",
-    "match",
-    "query_t_us",
-    "match_t_us",
-    "score",
-    "accepted",
-    "reason",
-    "fitness",
-    "rmse_m",
-    "dx_m",
-    "dy_m",
-    "dyaw_rad",
-    "correction_m",
-    "ambiguity",
-    "heading_only",
-)
 METHOD_NAMES = {
     "fusion": "DVS-Radar",
     "dvs": "DVS",

@@ -112,5 +112,9 @@ class Backend(Protocol):
     def closure_log(self, start: int = 0) -> list[ClosureDecision]:
         """Every proposal seen so far with its verdict, from the ``start``-th on."""
 
+    def forget_log(self, before: int) -> None:
+        """Drop the verdicts before the ``before``-th, which a consumer has taken (a long run
+        streams them to disk); :meth:`closure_log` then starts no earlier than ``before``."""
+
     def finish(self) -> None:
         """Final optimisation at the end of a run (batch pass where the back-end has one)."""

@@ -40,7 +40,7 @@ import gtsam
 import numpy as np
 
 from fusion_slam import FusionSlamError
-from fusion_slam.buffers import grown
+from fusion_slam.buffers import HandOffLog, grown
 from fusion_slam.config.graph import GraphConfig
 from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision, Keyframe, Proposal
 from fusion_slam.graph.loop_verify import IcpLoopVerifier, VerificationResult, relative_pose, submap
@@ -161,10 +161,11 @@ class GtsamBackend:
         self._reuse = PlaceReuse(c)
         self._track_left = 0  # new places left during which re-use is tried
         self._confirmed = 0  # consecutive keyframes registered to old places
-        self._reused: list[tuple] = []  # PLACE_REUSE_DTYPE rows
+        self._reused: HandOffLog[tuple] = HandOffLog()  # PLACE_REUSE_DTYPE rows
         self._edges: list[tuple] = []  # (i, j, dx, dy, dyaw, info) for g2o export
         self._links: dict[tuple[int, int], _PlaceLink] = {}  # re-use factors by (anchor, place)
-        self._log: list[ClosureDecision] = []
+        self._log: HandOffLog[ClosureDecision] = HandOffLog()
+        self._n_heading = 0  # heading_only verdicts
         self._closed: set[tuple[int, int]] = set()
         self._ties: dict[int, list[int]] = {}  # place -> places it has loop / heading factors to
         self.update_latencies_s: list[float] = []
@@ -476,17 +477,31 @@ class GtsamBackend:
 
     def closure_log(self, start: int = 0) -> list[ClosureDecision]:
         """Every proposal seen so far with its verdict, from the ``start``-th on."""
-        return self._log[start:]
+        return self._log.since(start)
+
+    def forget_log(self, before: int) -> None:
+        """Drop the verdicts before the ``before``-th (handed off); the count goes on."""
+        self._log.forget(before)
 
     @property
     def n_places(self) -> int:
         """Graph variables (keyframes that are places)."""
         return len(self._times)
 
-    def place_reuses(self) -> np.ndarray:
-        """Every keyframe registered to an old place (:data:`PLACE_REUSE_DTYPE`, time order):
-        re-uses (``new_place`` 0) and the confirmations before re-use starts (1)."""
-        return np.array(self._reused, dtype=PLACE_REUSE_DTYPE)
+    def place_reuses(self, start: int = 0) -> np.ndarray:
+        """Every keyframe registered to an old place (:data:`PLACE_REUSE_DTYPE`, time order),
+        from the ``start``-th on: re-uses (``new_place`` 0) and the confirmations before re-use
+        starts (1)."""
+        return np.array(self._reused.since(start), dtype=PLACE_REUSE_DTYPE)
+
+    @property
+    def n_place_reuses(self) -> int:
+        """Rows :meth:`place_reuses` has held so far (handed-off ones included)."""
+        return len(self._reused)
+
+    def forget_place_reuses(self, before: int) -> None:
+        """Drop the re-use rows before the ``before``-th (handed off)."""
+        self._reused.forget(before)
 
     def finish(self) -> None:
         """Batch Levenberg-Marquardt over the whole graph from the iSAM2 estimate (GNC-TLS with
@@ -554,7 +569,7 @@ class GtsamBackend:
     @property
     def n_heading_factors(self) -> int:
         """How many yaw-only heading factors the graph holds (the ``heading_only`` log rows)."""
-        return sum(1 for d in self._log if d.heading_only)
+        return self._n_heading
 
     def to_pose_graph(self) -> PoseGraph2D:
         """The graph for g2o export: current poses, odometry and accepted loop edges (loop edges
@@ -602,6 +617,7 @@ class GtsamBackend:
                 heading_only=heading_used,
             )
         )
+        self._n_heading += bool(heading_used)
 
     def _add_loop_factor(
         self, factors: gtsam.NonlinearFactorGraph, q: int, m: int, rel: np.ndarray

@@ -25,6 +25,7 @@ from fusion_slam.types import POSE2_DTYPE, wrap_angle
 
 log = logging.getLogger(__name__)
 _WRITE_ROWS = 10_000  # write_tum formats this many rows at a time
+TUM_HEADER = "# t x y z qx qy qz qw\n"
 _READ_ROWS = 8192  # the readers reduce this many lines at a time
 
 
@@ -205,22 +206,29 @@ def write_tum(
     ``t_us`` is written exactly as seconds with 6 decimals.
     """
     t_us = np.asarray(t_us, dtype=np.int64).reshape(-1)
-    cols = [np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, yaw)]
-    if any(c.shape != t_us.shape for c in cols):
+    x, y, yaw = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, yaw))
+    if any(c.shape != t_us.shape for c in (x, y, yaw)):
         raise TrajectoryFormatError("write_tum: t_us, x, y and yaw differ in length")
-    x, y, yaw = cols
-    half = 0.5 * yaw
-    qz, qw = np.sin(half), np.cos(half)
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
-        fh.write("# t x y z qx qy qz qw\n")
+        fh.write(TUM_HEADER)
         for start in range(0, t_us.size, _WRITE_ROWS):  # bounded memory for long flights
             rows = slice(start, start + _WRITE_ROWS)
-            fh.writelines(
-                f"{ts} {xi:.9f} {yi:.9f} 0 0 0 {zi:.9f} {wi:.9f}\n"
-                for ts, xi, yi, zi, wi in zip(
-                    _format_seconds(t_us[rows]), x[rows], y[rows], qz[rows], qw[rows]
-                )
-            )
+            fh.writelines(tum_lines(t_us[rows], x[rows], y[rows], yaw[rows]))
+
+
+def tum_lines(t_us: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> list[str]:
+    """Planar poses as TUM lines (``t x y 0 0 0 qz qw``, newline-terminated; t in seconds with 6
+    decimals, exactly from ``t_us``)."""
+    t_us = np.asarray(t_us, dtype=np.int64).reshape(-1)
+    x, y, yaw = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, y, yaw))
+    if any(c.shape != t_us.shape for c in (x, y, yaw)):
+        raise TrajectoryFormatError("tum_lines: t_us, x, y and yaw differ in length")
+    half = 0.5 * yaw
+    qz, qw = np.sin(half), np.cos(half)
+    return [
+        f"{ts} {xi:.9f} {yi:.9f} 0 0 0 {zi:.9f} {wi:.9f}\n"
+        for ts, xi, yi, zi, wi in zip(_format_seconds(t_us), x, y, qz, qw)
+    ]
 
 
 def load_tum(path: Path, writer: SequenceWriter, options: ConvertOptions) -> None:

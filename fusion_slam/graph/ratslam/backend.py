@@ -31,6 +31,7 @@ import math
 import numpy as np
 
 from fusion_slam import FusionSlamError
+from fusion_slam.buffers import HandOffLog
 from fusion_slam.config._base import ConfigError
 from fusion_slam.config.ratslam import RatSlamConfig
 from fusion_slam.graph.backend import ClosureDecision, Keyframe, Proposal
@@ -123,7 +124,7 @@ class RatSlamBackend:
         self._points: list[np.ndarray] = []
         self._exp_node: list[int] = []  # node at which each experience was created
         self._exp_t_us: list[int] = []  # creation time of each experience (ascending)
-        self._closures: list[ClosureDecision] = []
+        self._closures: HandOffLog[ClosureDecision] = HandOffLog()
         self._warned_proposals = False
 
     # --- Backend protocol --------------------------------------------------------------------
@@ -191,7 +192,11 @@ class RatSlamBackend:
         then), its ``match`` the node that created the linked experience; RatSLAM asserts the two
         are at the same pose, so the logged relative pose is zero.
         """
-        return self._closures[start:]
+        return self._closures.since(start)
+
+    def forget_log(self, before: int) -> None:
+        """Drop the log entries before the ``before``-th (handed off); the count goes on."""
+        self._closures.forget(before)
 
     def finish(self) -> None:
         """Relax the experience map until convergence (``relax_tolerance_m``, ``relax_max_sweeps``)."""
