@@ -1,4 +1,5 @@
-"""Helpers shared by the benchmark scripts: table printing and the --json last line."""
+"""Helpers shared by the benchmark scripts: table printing, the --json last line, cached
+sequences and a process's own peak memory."""
 
 from __future__ import annotations
 
@@ -9,6 +10,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 CACHE = ROOT / ".benchmarks"
+
+
+def vm_hwm_bytes() -> int:
+    """Peak resident size of this address space (Linux VmHWM; reset by exec, unlike ru_maxrss,
+    which a child started by fork + exec inherits from its parent); 0 where it is unknown."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
 
 
 def print_table(title: str, header: list[str], rows: list[list]) -> None:

@@ -2,10 +2,10 @@
 
     .venv/bin/python benchmarks/pipeline_speed.py [--preset seq2] [--long-laps 28] [--json]
 
-Each measurement runs in its own process so its peak RSS (ru_maxrss) is its own. Memory
-independence of flight length: the same pipeline on seq1's loop flown 2 laps (~2.5 min) and
-``--long-laps`` laps (28: a 30-minute flight) in the same world, with the default
-graph (keyframe re-use on revisits, ``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose
+Each measurement runs in its own process so its peak RSS (VmHWM, which exec resets) is its own.
+Memory independence of flight length: the same pipeline on seq1's loop flown 2 laps (~2.5 min)
+and ``--long-laps`` laps (28: a 30-minute flight) in the same world, with the default graph
+(keyframe re-use on revisits, ``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose
 places grow with the area flown) and with every keyframe kept as a place (``reuse_radius_m`` = 0,
 for reference).
 """
@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import cached_sequence, emit_json, print_table  # noqa: E402
+from _common import cached_sequence, emit_json, print_table, vm_hwm_bytes  # noqa: E402
 
 
 def _worker(sequence: str, modality: str, backend: str, reuse: str = "1") -> None:
@@ -37,7 +37,9 @@ def _worker(sequence: str, modality: str, backend: str, reuse: str = "1") -> Non
     with tempfile.TemporaryDirectory() as out:
         result = run_sequence(sequence, out, config, plots=False)
         places = json.loads((Path(out) / "run_info.json").read_text())["n_places"]
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    # VmHWM, not ru_maxrss: this child inherits the parent's ru_maxrss (a parent that has just
+    # simulated the 30-minute flight gave every later child its 589 MB)
+    peak_mb = vm_hwm_bytes() / 2**20 or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(
         json.dumps(
             {

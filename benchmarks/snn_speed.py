@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import cached_sequence, emit_json, print_table  # noqa: E402
+from _common import cached_sequence, emit_json, print_table, vm_hwm_bytes  # noqa: E402
 
 from fusion_slam.config.frontend import EnsembleConfig, FrontendConfig  # noqa: E402
 
@@ -264,18 +264,6 @@ def brian2_rtf(inputs: dict, n_bins: int, target: str) -> dict:
 
 
 # -- memory (child process) --------------------------------------------------------------------------
-def _vm_hwm_bytes() -> int:
-    """Peak resident size of this address space (Linux VmHWM; reset by exec, unlike ru_maxrss,
-    which a child started by fork + exec inherits from its parent)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 0
-
-
 def memory_child(path: str, trace: bool) -> None:
     import tracemalloc
 
@@ -290,7 +278,7 @@ def memory_child(path: str, trace: bool) -> None:
         fe = SnnFrontend(FrontendConfig(), "fusion", meta.sensor_width, meta.sensor_height, period)
         fe.process(next(reader.iter_chunks(100_000)))  # import / load everything first
         rss0 = proc.memory_info().rss
-        hwm0 = _vm_hwm_bytes()
+        hwm0 = vm_hwm_bytes()
         if trace:
             tracemalloc.start()
         n_codes, peak_rss = 0, rss0
@@ -298,7 +286,7 @@ def memory_child(path: str, trace: bool) -> None:
             n_codes += len(fe.process(chunk))
             peak_rss = max(peak_rss, proc.memory_info().rss)
         traced_peak = tracemalloc.get_traced_memory()[1] if trace else 0
-    hwm = _vm_hwm_bytes()
+    hwm = vm_hwm_bytes()
     print(
         json.dumps(
             {
