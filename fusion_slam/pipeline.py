@@ -89,7 +89,6 @@ def run_sequence(
         )
         save_yaml(config, out_dir / "config.yaml")
         slam = Slam(config, reader.meta, _radar_period_us(reader), keep_history=False)
-        logs = RunLogWriter(out_dir, reuse_log=hasattr(slam.backend, "place_reuses"))
         t0_us, t1_us = reader.time_range_us()
         if max_duration_s is not None:
             t1_us = min(t1_us, t0_us + int(max_duration_s * 1e6))
@@ -97,6 +96,7 @@ def run_sequence(
         complete = True
         wall_start = time.perf_counter()
         bar = _progress_bar(duration_s) if progress else None
+        logs = RunLogWriter(out_dir, reuse_log=hasattr(slam.backend, "place_reuses"))
         try:
             for k, chunk in enumerate(reader.iter_chunks(CHUNK_US, t0_us, t1_us + 1), 1):
                 step = slam.step(chunk)
@@ -114,7 +114,7 @@ def run_sequence(
             complete = False
             log.warning("interrupted: writing the outputs so far, marked incomplete")
         except BaseException:
-            logs.discard()
+            logs.abort()
             raise
         finally:
             if bar is not None:

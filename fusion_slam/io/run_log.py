@@ -11,7 +11,6 @@ until the new ones are; after an error the temporaries are removed instead. An i
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import os
@@ -104,7 +103,7 @@ class RunLogWriter:
                 self._reuses = csv.writer(self._files[REUSE_FILE])
                 self._reuses.writerow(PLACE_REUSE_DTYPE.names)
         except BaseException:
-            self.discard()
+            self.abort()
             raise
 
     def write(
@@ -136,14 +135,13 @@ class RunLogWriter:
             os.replace(self._tmp[name], self._final[name])
         self._files.clear()
 
-    def discard(self) -> None:
+    def abort(self) -> None:
         """Close and remove the temporary files (earlier files in the folder stay)."""
         for fh in self._files.values():
             fh.close()
         self._files.clear()
         for tmp in self._tmp.values():
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
+            tmp.unlink(missing_ok=True)
 
     def __enter__(self) -> RunLogWriter:
         return self
@@ -152,7 +150,7 @@ class RunLogWriter:
         if exc_type is None:
             self.close()
         else:
-            self.discard()
+            self.abort()
 
 
 __all__ = [
