@@ -7,7 +7,7 @@ Memory independence of flight length: the same pipeline on seq1's loop flown 2 l
 and ``--long-laps`` laps (28: a 30-minute flight) in the same world, with the default graph
 (keyframe re-use on revisits, ``graph.reuse_radius_m`` = 0.5: a reduced pose graph whose
 places grow with the area flown) and with every keyframe kept as a place (``reuse_radius_m`` = 0,
-for reference).
+for reference). The long flight's peak RSS so far is also printed every 5 minutes of flight.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import cached_sequence, emit_json, print_table, vm_hwm_bytes  # noqa: E402
 
+HWM_EVERY_S = 300.0  # the long flight's peak RSS so far is sampled every 5 minutes of flight
+
 
 def _worker(sequence: str, modality: str, backend: str, reuse: str = "1") -> None:
     import dataclasses
@@ -34,8 +36,14 @@ def _worker(sequence: str, modality: str, backend: str, reuse: str = "1") -> Non
     if reuse == "0":  # every keyframe a place
         graph = dataclasses.replace(config.graph, reuse_radius_m=0.0)
         config = dataclasses.replace(config, graph=graph)
+    by_flight: list[tuple[float, float]] = []  # (flight s, peak RSS so far MB) every 5 minutes
+
+    def sample(flight_s: float) -> None:
+        if flight_s >= HWM_EVERY_S * (len(by_flight) + 1):
+            by_flight.append((flight_s, vm_hwm_bytes() / 2**20))
+
     with tempfile.TemporaryDirectory() as out:
-        result = run_sequence(sequence, out, config, plots=False)
+        result = run_sequence(sequence, out, config, plots=False, on_chunk=sample)
         places = json.loads((Path(out) / "run_info.json").read_text())["n_places"]
     # VmHWM, not ru_maxrss: this child inherits the parent's ru_maxrss (a parent that has just
     # simulated the 30-minute flight gave every later child its 589 MB)
@@ -50,6 +58,7 @@ def _worker(sequence: str, modality: str, backend: str, reuse: str = "1") -> Non
                 "nodes": result.n_nodes,
                 "places": places,
                 "mae_l_m": (result.metrics or {}).get("mae_l_m"),
+                "peak_rss_by_flight": by_flight,
             }
         )
     )
@@ -103,6 +112,13 @@ def main() -> None:
             figures[f"{tag}memory_ratio_long_over_short"] = (
                 figures[f"{tag}long_peak_rss_mb"] / figures[f"{tag}short_peak_rss_mb"]
             )
+            if tag == "":  # the default graph: how the peak grows along the long flight
+                timeline = r["peak_rss_by_flight"]
+                for flight_s, mb in timeline:
+                    figures[f"long_peak_rss_at_{round(flight_s / 60)}min_mb"] = mb
+                half = [mb for flight_s, mb in timeline if flight_s <= r["duration_s"] / 2]
+                if half and timeline:
+                    figures["long_peak_rss_growth_second_half_mb"] = timeline[-1][1] - half[-1]
     print_table(
         "End-to-end pipeline (targets: RTF >= 10, memory independent of flight length)",
         [
@@ -118,6 +134,14 @@ def main() -> None:
         ],  # fmt: skip
         rows,
     )
+    timeline = [(k, v) for k, v in figures.items() if k.startswith("long_peak_rss_at_")]
+    if timeline:
+        print_table(
+            f"seq1 {args.long_laps} laps, default graph: peak RSS so far during the flight "
+            "(before the final batch pass, outputs and evaluation)",
+            ["flight (min)", "peak RSS (MB)"],
+            [[k.removeprefix("long_peak_rss_at_").removesuffix("min_mb"), v] for k, v in timeline],
+        )
     if args.json:
         emit_json(figures)
 

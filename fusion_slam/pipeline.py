@@ -24,6 +24,7 @@ import gc
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,8 +71,10 @@ def run_sequence(
     progress: bool = False,
     plots: bool = True,
     max_duration_s: float | None = None,
+    on_chunk: Callable[[float], None] | None = None,
 ) -> RunResult:
-    """Run SLAM on a sequence file and write every output into ``out_dir``."""
+    """Run SLAM on a sequence file and write every output into ``out_dir``. ``on_chunk`` (for
+    progress reporting) is called after every 100 ms chunk with the flight seconds done."""
     config = config or SlamConfig()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -103,6 +106,8 @@ def run_sequence(
                 logs.write(step.odometry, step.decisions, step.reuses)
                 if k % TRIM_EVERY_CHUNKS == 0:
                     release_free_memory()
+                if on_chunk is not None:
+                    on_chunk((chunk.t_end_us - t0_us) * 1e-6)
                 if bar is not None:
                     elapsed = time.perf_counter() - wall_start
                     sim_s = (chunk.t_end_us - t0_us) * 1e-6

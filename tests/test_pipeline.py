@@ -68,6 +68,16 @@ def test_run_writes_every_output(short_seq1, tmp_path, backend):
         assert info["n_places"] == info["n_nodes"] - metrics["keyframes_reused"]
 
 
+def test_on_chunk_reports_the_flight_time(short_seq1, tmp_path):
+    done: list[float] = []
+    run_sequence(
+        short_seq1, tmp_path, SlamConfig(modality="radar"), plots=False, max_duration_s=3.0,
+        on_chunk=done.append,
+    )  # fmt: skip
+    assert len(done) in (30, 31) and np.all(np.diff(done) > 0)  # 100 ms chunks
+    assert done[0] == pytest.approx(0.1) and done[-1] == pytest.approx(3.0, abs=0.1)
+
+
 def test_results_do_not_depend_on_chunking(short_seq1):
     """The step function gives the same node trajectory for 100 ms and 250 ms chunks."""
     config = SlamConfig(modality="radar")
