@@ -66,11 +66,11 @@ class GraphConfig:
     # reuse_radius_m / reuse_angle_deg of a node >= reuse_min_age_s old is ICP-registered to it
     # (correction within 3 sigma of the tracked pose, at least reuse_max_correction_m / _deg)
     # and makes no new node: graph, map points and codes grow with the area flown instead of
-    # the flight time (0 = off: every keyframe is a place). seq1 flown 24 times (26 min): 327
-    # places for 3503 keyframes, peak 494 MB against 475 MB for 2 laps; 28 times (30 min): 514
-    # places, 506 MB; with every keyframe 771 MB (pipeline_speed.py, a7ced77). Fusion MAE_L on
-    # seq1 / seq2 / seq3 0.030 / 0.119 / 0.112 m (with plain concatenation, fusion_dvs_weight 1:
-    # 0.024 / 0.108 / 0.134 m; with every keyframe too: 0.024 / 0.125 / 0.119 m)
+    # the flight time (0 = off: every keyframe is a place). seq1 flown 28 times (30 min): 318
+    # places for 4090 keyframes, peak 485 MB against 473 MB for 2 laps; with every keyframe
+    # 754 MB (pipeline_speed.py, 1ff6376). Fusion MAE_L on seq1 / seq2 / seq3 0.030 / 0.119 /
+    # 0.112 m (with plain concatenation, fusion_dvs_weight 1: 0.024 / 0.108 / 0.134 m; with
+    # every keyframe too: 0.024 / 0.125 / 0.119 m)
     reuse_radius_m: float = 0.5
     # re-use starts only after this many consecutive keyframes registered to old places; each
     # of them becomes a new place with the registration as a loop closure (what the graph of
