@@ -21,6 +21,7 @@ from typing import TextIO
 import numpy as np
 
 from fusion_slam.graph.backend import PLACE_REUSE_DTYPE, ClosureDecision
+from fusion_slam.io.atomic import CommitOnExit, atomic_path
 from fusion_slam.io.tum import TUM_HEADER, tum_lines
 
 CLOSURE_COLUMNS = (
@@ -58,8 +59,6 @@ def closure_rows(decisions: Iterable[ClosureDecision]) -> list[list]:
 
 def write_closures_csv(path: str | Path, decisions: Iterable[ClosureDecision]) -> None:
     """Every proposal with its verdict, as one file written atomically."""
-    from fusion_slam.io.atomic import atomic_path
-
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(CLOSURE_COLUMNS)
@@ -69,15 +68,13 @@ def write_closures_csv(path: str | Path, decisions: Iterable[ClosureDecision]) -
 def write_place_reuse_csv(path: str | Path, reuses: np.ndarray) -> None:
     """Keyframes that re-used a place (``PLACE_REUSE_DTYPE`` rows), as one file written
     atomically."""
-    from fusion_slam.io.atomic import atomic_path
-
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(PLACE_REUSE_DTYPE.names)
         writer.writerows(r.tolist() for r in np.asarray(reuses, dtype=PLACE_REUSE_DTYPE))
 
 
-class RunLogWriter:
+class RunLogWriter(CommitOnExit):
     """Appends the odometry, verdicts and (``reuse_log``) re-use rows of each step to the run
     folder ``out_dir``; a context manager that renames the files into place on a normal exit."""
 
@@ -142,15 +139,6 @@ class RunLogWriter:
         self._files.clear()
         for tmp in self._tmp.values():
             tmp.unlink(missing_ok=True)
-
-    def __enter__(self) -> RunLogWriter:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
 
 __all__ = [

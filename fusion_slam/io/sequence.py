@@ -32,6 +32,7 @@ import h5py
 import numpy as np
 
 from fusion_slam import FusionSlamError
+from fusion_slam.io.atomic import CommitOnExit
 from fusion_slam.io.blocks import NO_CHUNK_CACHE, BlockColumn, SortedTimes, UnsortedTimesError
 from fusion_slam.types import (
     EVENT_DTYPE,
@@ -121,7 +122,7 @@ class _Column:
         return int(self.ds.shape[0])
 
 
-class SequenceWriter:
+class SequenceWriter(CommitOnExit):
     """Append-only writer. Use as a context manager; the file appears only on success.
 
     Each stream must be appended in time order; NaN, unsorted timestamps and events with a
@@ -295,15 +296,6 @@ class SequenceWriter:
         finally:
             self._tmp.unlink(missing_ok=True)
             self._closed = True
-
-    def __enter__(self) -> SequenceWriter:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
 
 @dataclass(frozen=True)
