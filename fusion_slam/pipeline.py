@@ -106,11 +106,11 @@ def run_sequence(
                 logs.write(step.odometry, step.decisions, step.reuses)
                 if k % TRIM_EVERY_CHUNKS == 0:
                     release_free_memory()
+                sim_s = (chunk.t_end_us - t0_us) * 1e-6
                 if on_chunk is not None:
-                    on_chunk((chunk.t_end_us - t0_us) * 1e-6)
+                    on_chunk(sim_s)
                 if bar is not None:
                     elapsed = time.perf_counter() - wall_start
-                    sim_s = (chunk.t_end_us - t0_us) * 1e-6
                     bar.update(round(sim_s - bar.n, 3))
                     bar.set_postfix(rtf=f"{sim_s / max(elapsed, 1e-9):.1f}x", refresh=False)
             step = slam.finish()

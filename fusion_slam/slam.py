@@ -190,7 +190,6 @@ class Slam:
         self._step_odometry: list[tuple] = []
         self._n_decisions = 0
         self._n_reuses = 0
-        self.last_odometry_t_us: int | None = None
         self._has_keyframe = False
         self.n_radar_updates = 0
         self.n_radar_rejected = 0
@@ -231,7 +230,6 @@ class Slam:
             self.n_radar_rejected += 1
         row = (t_us, *(float(v) for v in self.ekf.pose_xyyaw))
         self._step_odometry.append(row)
-        self.last_odometry_t_us = int(t_us)
         if self.keep_history:
             self._odometry = grown(self._odometry, self._n_odometry + 1)
             self._odometry[self._n_odometry] = row

@@ -65,15 +65,6 @@ def write_closures_csv(path: str | Path, decisions: Iterable[ClosureDecision]) -
         writer.writerows(closure_rows(decisions))
 
 
-def write_place_reuse_csv(path: str | Path, reuses: np.ndarray) -> None:
-    """Keyframes that re-used a place (``PLACE_REUSE_DTYPE`` rows), as one file written
-    atomically."""
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(PLACE_REUSE_DTYPE.names)
-        writer.writerows(r.tolist() for r in np.asarray(reuses, dtype=PLACE_REUSE_DTYPE))
-
-
 class RunLogWriter(CommitOnExit):
     """Appends the odometry, verdicts and (``reuse_log``) re-use rows of each step to the run
     folder ``out_dir``; a context manager that renames the files into place on a normal exit."""
@@ -149,5 +140,4 @@ __all__ = [
     "RunLogWriter",
     "closure_rows",
     "write_closures_csv",
-    "write_place_reuse_csv",
 ]
