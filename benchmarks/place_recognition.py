@@ -20,6 +20,10 @@ the ground-truth positions are closer than 1 m and the yaws differ by less than 
 - Operating point: the configured ``theta`` of the modality and ``top_k``: precision of all
   proposals and recall of the codes with a true revisit that got at least one true proposal.
 
+Sequence matching (rows ``fusion-seq20``, ``dvs-seq20``, ``radar-seq20``): the same codes with the
+proposer's ``sequence_length = 20`` (2 s of codes) and the configured slopes, SeqSLAM-style (see
+``fusion_slam.frontends.proposals``); the pipeline default is the paper's single-code matching.
+
 Input reference (rows ``input-dvs``, ``input-radar``, ``input-fusion``): the spikes the ensembles
 receive, summed over the same 100 ms windows (the DVS grid pooled 5 x 5 to 13 x 17 per polarity to
 keep it small), scaled on line like the codes and proposed the same way. It shows how much of a
@@ -47,6 +51,7 @@ MODALITY_SLICES = {"dvs": slice(0, 128), "radar": slice(128, 192), "fusion": sli
 GT_DISTANCE_M = 1.0
 GT_YAW_DEG = 30.0
 INPUT_POOL_PX = 5  # the DVS input reference pools 65 x 86 to 13 x 17
+SEQUENCE_LENGTH = 20  # codes (2 s at 10 Hz) in the sequence-matching rows
 
 
 class InputTap:
@@ -131,13 +136,23 @@ def revisit_matrix(t_us: np.ndarray, poses: np.ndarray, exclude_s: float) -> np.
 
 
 def evaluate(
-    codes: np.ndarray, t_us: np.ndarray, truth: np.ndarray, cfg: FrontendConfig, theta: float
+    codes: np.ndarray,
+    t_us: np.ndarray,
+    truth: np.ndarray,
+    cfg: FrontendConfig,
+    theta: float,
+    sequence_length: int = 1,
 ) -> dict:
     """PR curve of the best proposals, its AUC, and the configured operating point."""
     from fusion_slam.frontends.proposals import LoopProposer
 
-    best = LoopProposer(theta=-np.inf, exclude_recent_s=cfg.exclude_recent_s, top_k=1)
-    oper = LoopProposer(theta=theta, exclude_recent_s=cfg.exclude_recent_s, top_k=cfg.top_k)
+    common = {
+        "exclude_recent_s": cfg.exclude_recent_s,
+        "sequence_length": sequence_length,
+        "sequence_slopes": cfg.sequence_slopes,
+    }
+    best = LoopProposer(theta=-np.inf, top_k=1, **common)
+    oper = LoopProposer(theta=theta, top_k=cfg.top_k, **common)
     scores, correct = [], []
     n_prop = n_true_prop = n_hit = 0
     for i, code in enumerate(codes):
@@ -190,10 +205,14 @@ def main() -> None:
             "input-radar": slice(n_dvs, None),
             "input-fusion": slice(0, None),
         }
-        runs = [(m, codes[:, cols], m) for m, cols in MODALITY_SLICES.items()]
-        runs += [(m, inputs[:, cols], m[6:]) for m, cols in input_slices.items()]
-        for modality, features, theta_of in runs:
-            res = evaluate(features, t_us, truth, cfg, cfg.theta(theta_of))
+        runs = [(m, codes[:, cols], m, 1) for m, cols in MODALITY_SLICES.items()]
+        runs += [
+            (f"{m}-seq{SEQUENCE_LENGTH}", codes[:, cols], m, SEQUENCE_LENGTH)
+            for m, cols in MODALITY_SLICES.items()
+        ]
+        runs += [(m, inputs[:, cols], m[6:], 1) for m, cols in input_slices.items()]
+        for modality, features, theta_of, length in runs:
+            res = evaluate(features, t_us, truth, cfg, cfg.theta(theta_of), length)
             key_name = modality.replace("-", "_")
             for key in ("auc", "p_at_r50", "op_precision", "op_recall"):
                 figures[f"{seq}_{key_name}_{key}"] = res[key]
@@ -229,23 +248,30 @@ def main() -> None:
         rows,
     )
     checks = []
+    seq_rows = f"fusion_seq{SEQUENCE_LENGTH}"
     for seq in args.sequences.split(","):
-        f = figures[f"{seq}_fusion_auc"]
-        beats = f > figures[f"{seq}_dvs_auc"] and f > figures[f"{seq}_radar_auc"]
-        figures[f"{seq}_fusion_beats_single"] = bool(beats)
-        checks.append([f"{seq}: fusion AUC > dvs and > radar", beats])
-    if "seq2_fusion_p_at_r50" in figures:
-        checks.append(["seq2: fusion P >= 0.9 at R >= 0.5", figures["seq2_fusion_p_at_r50"] >= 0.9])
-    if "seq2_fusion_auc" in figures and "seq3_fusion_auc" in figures:
-        drop = 1.0 - figures["seq3_fusion_auc"] / max(figures["seq2_fusion_auc"], 1e-12)
-        figures["seq3_vs_seq2_fusion_auc_drop"] = drop
-        checks.append([f"seq3 fusion AUC drop vs seq2 <= 10% ({100 * drop:.1f}%)", drop <= 0.10])
-    if "seq3_lit_fusion_auc" in figures and "seq3_fusion_auc" in figures:
-        drop = 1.0 - figures["seq3_fusion_auc"] / max(figures["seq3_lit_fusion_auc"], 1e-12)
-        figures["seq3_vs_lit_fusion_auc_drop"] = drop
-        checks.append(
-            [f"seq3 fusion AUC drop vs the same paths lit <= 10% ({100 * drop:.1f}%)", drop <= 0.1]
-        )
+        for fusion, dvs, radar in (
+            ("fusion", "dvs", "radar"),
+            (seq_rows, f"dvs_seq{SEQUENCE_LENGTH}", f"radar_seq{SEQUENCE_LENGTH}"),
+        ):
+            f = figures[f"{seq}_{fusion}_auc"]
+            beats = f > figures[f"{seq}_{dvs}_auc"] and f > figures[f"{seq}_{radar}_auc"]
+            figures[f"{seq}_{fusion}_beats_single"] = bool(beats)
+            checks.append([f"{seq}: {fusion} AUC > {dvs} and > {radar}", beats])
+    for fusion in ("fusion", seq_rows):
+        if f"seq2_{fusion}_p_at_r50" in figures:
+            p50 = figures[f"seq2_{fusion}_p_at_r50"]
+            checks.append([f"seq2: {fusion} P >= 0.9 at R >= 0.5 ({p50:.2f})", p50 >= 0.9])
+        for ref, name in (("seq2", "seq2"), ("seq3_lit", "the same paths lit")):
+            if f"{ref}_{fusion}_auc" in figures and f"seq3_{fusion}_auc" in figures:
+                drop = 1.0 - figures[f"seq3_{fusion}_auc"] / max(
+                    figures[f"{ref}_{fusion}_auc"], 1e-12
+                )
+                key = "seq2" if ref == "seq2" else "lit"
+                figures[f"seq3_vs_{key}_{fusion}_auc_drop"] = drop
+                checks.append(
+                    [f"seq3 {fusion} AUC drop vs {name} <= 10% ({100 * drop:.1f}%)", drop <= 0.10]
+                )
     print_table("targets", ["target", "met"], checks)
     if args.json:
         emit_json(figures)

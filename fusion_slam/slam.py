@@ -73,7 +73,11 @@ def _make_frontend_and_proposer(config: SlamConfig, meta: SequenceMeta, radar_pe
         fc, config.modality, meta.sensor_width, meta.sensor_height, radar_period_us
     )
     proposer = LoopProposer(
-        theta=fc.theta(config.modality), exclude_recent_s=fc.exclude_recent_s, top_k=fc.top_k
+        theta=fc.theta(config.modality),
+        exclude_recent_s=fc.exclude_recent_s,
+        top_k=fc.top_k,
+        sequence_length=fc.sequence_length,
+        sequence_slopes=fc.sequence_slopes,
     )
     return frontend, proposer
 

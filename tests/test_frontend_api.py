@@ -127,6 +127,9 @@ def test_bad_modality_and_sizes() -> None:
         (None, "scaling", "minmax", "scaling must be one of"),
         (None, "theta_fusion", 1.5, "theta_fusion must be in"),
         (None, "fusion_dvs_weight", 0.0, "fusion_dvs_weight must be > 0"),
+        (None, "sequence_length", 0, "sequence_length must be > 0"),
+        (None, "sequence_slopes", [1.0, -0.5], "sequence_slopes must be positive"),
+        (None, "sequence_slopes", [], "sequence_slopes must be positive"),
     ],
 )
 def test_bad_configuration_names_the_parameter(section, key, value, message) -> None:

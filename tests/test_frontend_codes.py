@@ -138,3 +138,74 @@ def test_proposer_rejects_bad_input() -> None:
         prop.add(2, 500, np.ones(3))
     with pytest.raises(FrontendError, match="top_k"):
         LoopProposer(theta=0.5, exclude_recent_s=1.0, top_k=0)
+    with pytest.raises(FrontendError, match="sequence_length"):
+        LoopProposer(theta=0.5, exclude_recent_s=1.0, top_k=1, sequence_length=0)
+    with pytest.raises(FrontendError, match="sequence_slopes"):
+        LoopProposer(theta=0.5, exclude_recent_s=1.0, top_k=1, sequence_slopes=(1.0, 0.0))
+
+
+# -- sequence matching ---------------------------------------------------------------------------
+def _sequence_scores_brute_force(
+    unit: np.ndarray, stored: np.ndarray, length: int, slopes: tuple[float, ...]
+) -> np.ndarray:
+    """(queries, stored codes) sequence scores straight from the module docstring's formula:
+    query q is row q of ``unit``; ``stored[q]`` says whether it was stored after proposing."""
+    store_of = np.cumsum(stored) - stored  # stored codes that exist when query q proposes
+    db = unit[stored]
+    sims = unit @ db.T
+    n_q, n_db = sims.shape
+    out = np.full((n_q, n_db), -np.inf)
+    for i in range(n_q):
+        for j in range(store_of[i]):
+            for v in slopes:
+                terms = [
+                    sims[i - lag, j - round(lag * v)]
+                    for lag in range(min(length, i + 1))
+                    if 0 <= j - round(lag * v) < store_of[i - lag]
+                ]
+                if len(terms) >= (length + 1) // 2:
+                    out[i, j] = max(out[i, j], np.mean(terms))
+    return out
+
+
+@pytest.mark.parametrize("length", [2, 5, 8])
+def test_sequence_matching_equals_brute_force(length: int) -> None:
+    rng = np.random.default_rng(length)
+    n = 60
+    codes = rng.normal(size=(n, 6))
+    codes[30:45] = codes[5:20] + 0.3 * rng.normal(size=(15, 6))  # a revisit
+    stored = rng.random(n) > 0.2  # some queries are not stored (re-used places)
+    slopes = (0.8, 1.0, 1.25)
+    prop = LoopProposer(
+        theta=-np.inf, exclude_recent_s=0.0, top_k=n, sequence_length=length, sequence_slopes=slopes
+    )
+    unit = codes / np.linalg.norm(codes, axis=1, keepdims=True)
+    want = _sequence_scores_brute_force(unit, stored, length, slopes)
+    db_nodes = 1000 + np.flatnonzero(stored)
+    for i in range(n):
+        got = prop.add(1000 + i, i, codes[i], store=bool(stored[i]))
+        ok = np.flatnonzero(np.isfinite(want[i]))
+        order = ok[np.argsort(-want[i, ok], kind="stable")]
+        assert [p.match for p in got] == list(db_nodes[order])
+        np.testing.assert_allclose([p.score for p in got], want[i, order], atol=1e-12)
+
+
+def test_sequence_matching_resolves_an_aliased_place() -> None:
+    # patterns a b c, then d e c: the two c's look alike; the revisit flies a b c again. The
+    # query's last code is an exact copy of the second c, so single codes pick the wrong one
+    rng = np.random.default_rng(7)
+    a, b, c, d, e = (_unit(v) for v in rng.normal(size=(5, 16)))
+    block = 4  # codes per pattern
+
+    def noisy(p: np.ndarray) -> np.ndarray:
+        return np.array([_unit(p + 0.25 * rng.normal(size=16)) for _ in range(block)])
+
+    first = np.vstack([noisy(a), noisy(b), noisy(c)])
+    second = np.vstack([noisy(d), noisy(e), np.tile(c, (block, 1))])
+    revisit = np.vstack([noisy(a), noisy(b), noisy(c)[:-1], c])
+    codes = np.vstack([first, second, revisit])
+    first_c = set(range(2 * block, 3 * block))
+    for length, want_first_c in ((1, False), (2 * block, True)):
+        prop = LoopProposer(theta=0.0, exclude_recent_s=0.0, top_k=1, sequence_length=length)
+        got = [prop.add(i, i, code, store=i < 6 * block) for i, code in enumerate(codes)][-1]
+        assert (got[0].match in first_c) == want_first_c

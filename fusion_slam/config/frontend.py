@@ -108,6 +108,13 @@ class FrontendConfig:
     theta_radar: float = 0.65
     exclude_recent_s: float = 10.0  # do not match codes younger than this
     top_k: int = 8  # proposals per node; ICP verification is strict, so more only buys closures
+    # (ours) sequence matching (frontends.proposals): score a past code by the mean similarity of
+    # the last sequence_length queries with the codes before it, best over the relative speeds
+    # sequence_slopes. It counts the proposer's codes: every 10 Hz code in
+    # benchmarks/place_recognition.py, the keyframes (about 0.5 m apart) in the pipeline.
+    # 1 (default) is the paper's single-code matching.
+    sequence_length: int = 1
+    sequence_slopes: tuple[float, ...] = (0.8, 1.0, 1.25)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -123,6 +130,7 @@ class FrontendConfig:
             average_window_s=self.average_window_s,
             code_rate_hz=self.code_rate_hz,
             top_k=self.top_k,
+            sequence_length=self.sequence_length,
             scaling_eps=self.scaling_eps,
             fusion_dvs_weight=self.fusion_dvs_weight,
         )
@@ -132,6 +140,10 @@ class FrontendConfig:
         if not 0.0 < self.scaling_ewma_alpha <= 1.0:
             raise ConfigError(
                 f"frontend.scaling_ewma_alpha must be in (0, 1], got {self.scaling_ewma_alpha}"
+            )
+        if not self.sequence_slopes or not all(v > 0 for v in self.sequence_slopes):
+            raise ConfigError(
+                f"frontend.sequence_slopes must be positive numbers, got {self.sequence_slopes}"
             )
         for name in ("theta_fusion", "theta_dvs", "theta_radar"):
             if not -1.0 <= getattr(self, name) <= 1.0:

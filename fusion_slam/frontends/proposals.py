@@ -5,9 +5,23 @@ everything. A past code is a candidate if it is at least ``exclude_recent_s`` ol
 one (``t_new - t_past >= exclude_recent_s``) and ``s > theta``; the ``top_k`` best candidates are
 proposed, best first. The unit-normalised codes are kept in a preallocated matrix that doubles
 when full, so each new code costs one matrix-vector product with the past codes.
+
+**Sequence matching** (ours, off by default: ``sequence_length=1`` is the paper's single-code
+matching). In aliased places (aisles built from a few rack designs) one code matches many places;
+a run of codes matches far fewer. With ``sequence_length = L > 1`` the score of past code ``j``
+for the new query ``i`` is the mean similarity along a line through the similarity matrix, as in
+SeqSLAM (Milford and Wyeth 2012): ``mean_l s(i - l, j - round(l v))`` for ``l = 0 .. L-1``,
+maximised over the slopes ``v`` in ``sequence_slopes`` (relative speeds of the two passes).
+``i - l`` counts the queries given to :meth:`LoopProposer.add`, ``j - round(l v)`` the stored
+codes; terms that fall before the first stored code are left out of the mean, and a candidate
+needs at least ``ceil(L / 2)`` terms. ``theta`` then thresholds that mean. The proposer keeps the
+similarity rows of the last ``L - 1`` queries (``L - 1`` floats per stored code), so the cost per
+new code stays one matrix-vector product plus ``L * len(sequence_slopes)`` vector additions.
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
@@ -20,12 +34,26 @@ class LoopProposer:
     """Incremental cosine-similarity matcher; ``add`` returns the new node's proposals."""
 
     def __init__(
-        self, theta: float, exclude_recent_s: float, top_k: int, initial_capacity: int = 1024
+        self,
+        theta: float,
+        exclude_recent_s: float,
+        top_k: int,
+        initial_capacity: int = 1024,
+        sequence_length: int = 1,
+        sequence_slopes: tuple[float, ...] = (1.0,),
     ) -> None:
         if top_k < 1:
             raise FrontendError(f"top_k must be >= 1, got {top_k}")
         if exclude_recent_s < 0:
             raise FrontendError(f"exclude_recent_s must be >= 0, got {exclude_recent_s}")
+        if sequence_length < 1:
+            raise FrontendError(f"sequence_length must be >= 1, got {sequence_length}")
+        if len(sequence_slopes) == 0 or not all(v > 0 for v in sequence_slopes):
+            raise FrontendError(f"sequence_slopes must be positive, got {sequence_slopes}")
+        self.sequence_length = int(sequence_length)
+        self.sequence_slopes = tuple(float(v) for v in sequence_slopes)
+        # similarity rows of the last L - 1 queries, newest last (sequence matching)
+        self._history: deque[np.ndarray] = deque(maxlen=self.sequence_length - 1)
         self.theta = float(theta)
         self.exclude_recent_us = int(round(exclude_recent_s * 1e6))
         self.top_k = int(top_k)
@@ -73,27 +101,55 @@ class LoopProposer:
             raise FrontendError(f"code size {code.size} != {self._codes.shape[1]} of earlier codes")
         if self._n and int(t_us) < int(self._t_us[self._n - 1]):
             raise FrontendError("codes must be added in time order")
+        unit = _unit(code, code.size)
         proposals: list[Proposal] = []
+        sims = None
+        if self.sequence_length > 1:  # every query's row is needed by the next L - 1 queries
+            sims = self._codes[: self._n] @ unit if self._n else np.zeros(0)
         if self._n and propose:
             old = int(
                 np.searchsorted(self._t_us[: self._n], int(t_us) - self.exclude_recent_us, "right")
             )
             if old:
-                sims = self._codes[:old] @ _unit(code, code.size)
-                cand = np.flatnonzero(sims > self.theta)
+                if sims is None:
+                    scores = self._codes[:old] @ unit
+                else:
+                    scores = self._sequence_scores(sims, old)
+                cand = np.flatnonzero(scores > self.theta)
                 if cand.size:
-                    order = cand[np.argsort(-sims[cand], kind="stable")][: self.top_k]
+                    order = cand[np.argsort(-scores[cand], kind="stable")][: self.top_k]
                     proposals = [
-                        Proposal(int(node_id), int(self._nodes[j]), float(sims[j])) for j in order
+                        Proposal(int(node_id), int(self._nodes[j]), float(scores[j])) for j in order
                     ]
+        if sims is not None:
+            self._history.append(sims)
         if not store:
             return proposals
         self._grow(code.size)
-        self._codes[self._n] = _unit(code, code.size)
+        self._codes[self._n] = unit
         self._t_us[self._n] = int(t_us)
         self._nodes[self._n] = int(node_id)
         self._n += 1
         return proposals
+
+    def _sequence_scores(self, sims: np.ndarray, old: int) -> np.ndarray:
+        """Sequence score (see the module docstring) of stored codes ``0 .. old-1`` for the
+        query whose similarities with the stored codes are ``sims``; -inf where too few terms."""
+        rows = [sims, *reversed(self._history)]  # rows[l]: the query l steps back
+        need = (self.sequence_length + 1) // 2
+        best = np.full(old, -np.inf)
+        for slope in self.sequence_slopes:
+            total = np.zeros(old)
+            count = np.zeros(old, dtype=np.int64)
+            for lag, row in enumerate(rows):
+                shift = int(round(lag * slope))  # candidate j pairs with stored code j - shift
+                end = min(old, row.size + shift)
+                if end > shift:
+                    total[shift:end] += row[: end - shift]
+                    count[shift:end] += 1
+            mean = np.where(count >= need, total / np.maximum(count, 1), -np.inf)
+            np.maximum(best, mean, out=best)
+        return best
 
     def similarity_matrix(self, step: int = 1) -> np.ndarray:
         """Cosine similarities (float32) of every ``step``-th stored code (for plots)."""
