@@ -121,6 +121,23 @@ def test_without_history_the_steps_hand_out_every_log(short_seq1):
     assert np.array_equal(handed.node_trajectory(), kept.node_trajectory())
 
 
+def test_sequence_matching_runs_through_the_pipeline(short_seq1, tmp_path):
+    """``frontend.sequence_length`` reaches the proposer and the run proposes and writes."""
+    base = SlamConfig(modality="radar")
+    config = dataclasses.replace(
+        base, frontend=dataclasses.replace(base.frontend, sequence_length=3)
+    )
+    with SequenceReader(short_seq1) as reader:
+        slam = Slam(config, reader.meta, 50_000)
+    assert slam.proposer.sequence_length == 3
+    assert slam.proposer.sequence_slopes == base.frontend.sequence_slopes
+    result = run_sequence(short_seq1, tmp_path, config, plots=False)
+    assert result.complete
+    assert "sequence_length: 3" in (tmp_path / "config.yaml").read_text()
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["loop_closures_proposed"] > 0 and metrics["loop_closures_false"] == 0
+
+
 def test_missing_stream_is_named(short_seq1, tmp_path):
     radar_only = write_radar_imu_copy(
         short_seq1, tmp_path / "radar_only.h5", sensor_width=0, sensor_height=0
