@@ -16,7 +16,8 @@ the ground-truth positions are closer than 1 m and the yaws differ by less than 
   score; sweeping the threshold gives precision = true best matches / detections and recall =
   true best matches / codes that have a true revisit. AUC is the area under that curve
   (average precision: the mean of the precision at each true detection, over all positives);
-  ``p_at_r50`` the best precision at recall >= 0.5.
+  ``p_at_r50`` the best precision at recall >= 0.5. The curve itself is printed as the best
+  precision at recall >= 0.1, 0.25, 0.5, 0.75 and 0.9 (interpolated precision).
 - Operating point: the configured ``theta`` of the modality and ``top_k``: precision of all
   proposals and recall of the codes with a true revisit that got at least one true proposal.
 
@@ -52,6 +53,7 @@ GT_DISTANCE_M = 1.0
 GT_YAW_DEG = 30.0
 INPUT_POOL_PX = 5  # the DVS input reference pools 65 x 86 to 13 x 17
 SEQUENCE_LENGTH = 20  # codes (2 s at 10 Hz) in the sequence-matching rows
+RECALL_LEVELS = (0.1, 0.25, 0.5, 0.75, 0.9)  # where the PR curve is printed
 
 
 class InputTap:
@@ -171,10 +173,14 @@ def evaluate(
     precision = tp / np.arange(1, ok.size + 1)
     recall = tp / max(n_pos, 1)
     auc = float(precision[ok].sum() / max(n_pos, 1))
-    at_r50 = recall >= 0.5
+    curve = {
+        r: float(precision[recall >= r].max()) if (recall >= r).any() else 0.0
+        for r in RECALL_LEVELS
+    }
     return {
         "auc": auc,
-        "p_at_r50": float(precision[at_r50].max()) if at_r50.any() else 0.0,
+        "p_at_r50": curve[0.5],
+        "precision_at_recall": curve,
         "max_recall": float(recall[-1]) if recall.size else 0.0,
         "n_codes": int(codes.shape[0]),
         "n_with_revisit": n_pos,
@@ -191,7 +197,7 @@ def main() -> None:
     args = parser.parse_args()
     cfg = FrontendConfig()
     figures: dict = {}
-    rows = []
+    rows, curve_rows = [], []
     for seq in args.sequences.split(","):
         path = sim_sequence(seq)
         started = time.perf_counter()
@@ -216,6 +222,9 @@ def main() -> None:
             key_name = modality.replace("-", "_")
             for key in ("auc", "p_at_r50", "op_precision", "op_recall"):
                 figures[f"{seq}_{key_name}_{key}"] = res[key]
+            curve = res["precision_at_recall"]
+            figures[f"{seq}_{key_name}_pr_curve"] = {f"{r:g}": p for r, p in curve.items()}
+            curve_rows.append([seq, modality, *curve.values()])
             rows.append(
                 [
                     seq,
@@ -246,6 +255,11 @@ def main() -> None:
             "op n",
         ],
         rows,
+    )
+    print_table(
+        "precision-recall curve (best precision at recall >= R)",
+        ["seq", "modality", *(f"R>={r:g}" for r in RECALL_LEVELS)],
+        curve_rows,
     )
     checks = []
     seq_rows = f"fusion_seq{SEQUENCE_LENGTH}"
