@@ -1,12 +1,13 @@
 """Place recognition of the SNN-STDP front-end on the simulated warehouse flights.
 
-For seq1, seq2, seq3 and seq3_lit (seq3's paths with the lights on: the like-for-like reference
-for what light switching costs; ``fusion_slam.sim`` presets, seed 0, cached in .benchmarks/) the fusion
-front-end runs over the whole flight (1 s chunks, learning on, default config) and every 10 Hz
-code is given to a :class:`~fusion_slam.frontends.proposals.LoopProposer`. The DVS and radar
-codes are the first 128 and last 64 elements of the fusion code: each ensemble has its own seed
-and the scaling is per element, so this is exactly what the ``dvs`` and ``radar`` modalities give
-(the DVS slice times ``fusion_dvs_weight``, which leaves its cosines unchanged; checked by
+For seq1, seq2, seq3 and seq3_lit (seq3's paths with the lights on: the like-for-like reference for
+what light switching costs; ``fusion_slam.sim`` presets, seed 0 or ``--seed``, which also seeds the
+networks; cached in .benchmarks/) the fusion front-end runs over the whole flight (1 s chunks,
+learning on, default config) and every 10 Hz code is given to a
+:class:`~fusion_slam.frontends.proposals.LoopProposer`. The DVS and radar codes are the first 128
+and last 64 elements of the fusion code: each ensemble has its own seed and the scaling is per
+element, so this is exactly what the ``dvs`` and ``radar`` modalities give (the DVS slice times
+``fusion_dvs_weight``, which leaves its cosines unchanged; checked by
 ``tests/test_frontend_api.py``).
 
 Ground truth: a past code j is a true revisit of code i if ``t_i - t_j >= exclude_recent_s``,
@@ -194,12 +195,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print the figures as JSON last")
     parser.add_argument("--sequences", default="seq1,seq2,seq3,seq3_lit")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="simulator and network seed (default 0)"
+    )
     args = parser.parse_args()
-    cfg = FrontendConfig()
+    cfg = FrontendConfig(seed=args.seed)
     figures: dict = {}
     rows, curve_rows = [], []
     for seq in args.sequences.split(","):
-        path = sim_sequence(seq)
+        path = sim_sequence(seq, args.seed)
         started = time.perf_counter()
         codes, t_us, poses, inputs = fusion_codes(path, cfg)
         wall = time.perf_counter() - started
