@@ -13,8 +13,8 @@ for the new query ``i`` is the mean similarity along a line through the similari
 SeqSLAM (Milford and Wyeth 2012): ``mean_l s(i - l, j - round(l v))`` for ``l = 0 .. L-1``,
 maximised over the slopes ``v`` in ``sequence_slopes`` (relative speeds of the two passes).
 ``i - l`` counts the queries given to :meth:`LoopProposer.add`, ``j - round(l v)`` the stored
-codes; terms that fall before the first stored code are left out of the mean, and a candidate
-needs at least ``ceil(L / 2)`` terms. ``theta`` then thresholds that mean. The proposer keeps the
+codes; terms that fall before the first stored code, or on a code stored after query ``i - l``,
+are left out of the mean, and a candidate needs at least ``ceil(L / 2)`` terms. ``theta`` then thresholds that mean. The proposer keeps the
 similarity rows of the last ``L - 1`` queries (``L - 1`` floats per stored code), so the cost per
 new code stays one matrix-vector product plus ``L * len(sequence_slopes)`` vector additions.
 """
