@@ -138,6 +138,32 @@ def test_bad_configuration_names_the_parameter(section, key, value, message) -> 
         from_dict(SlamConfig, data)
 
 
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"frontend": {"sequence_slopes": 1.0}}, "sequence_slopes' must be a list, got 1.0"),
+        ({"frontend": {"sequence_slopes": "abc"}}, "sequence_slopes' must be a list"),
+        ({"frontend": {"sequence_slopes": [1, "x"]}}, "sequence_slopes' must be a number, got 'x'"),
+        ({"frontend": {"sequence_length": 2.5}}, "sequence_length' must be an integer, got 2.5"),
+        ({"frontend": {"top_k": True}}, "top_k' must be a number, got True"),
+        ({"frontend": {"theta_fusion": "high"}}, "theta_fusion' must be a number"),
+    ],
+)
+def test_mistyped_configuration_names_the_parameter(data, message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        from_dict(SlamConfig, data)
+
+
+def test_configuration_numbers_are_converted() -> None:
+    config = from_dict(
+        SlamConfig,
+        {"frontend": {"sequence_length": 3.0, "sequence_slopes": [1, 2], "bin_us": 5000}},
+    )
+    assert config.frontend.sequence_length == 3 and isinstance(config.frontend.sequence_length, int)
+    assert config.frontend.sequence_slopes == (1.0, 2.0)
+    assert all(isinstance(v, float) for v in config.frontend.sequence_slopes)
+
+
 def test_learning_off_in_the_frontend_keeps_weights() -> None:
     events, frames = _sequence(0.5)
     cfg = FrontendConfig(

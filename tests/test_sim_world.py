@@ -134,3 +134,10 @@ def test_config_round_trip_and_unknown_keys():
         SimConfig.from_dict(data)
     with pytest.raises(SimConfigError, match="radar.range_max_m"):
         dataclasses.replace(cfg.radar, range_max_m=0.1)
+    data = cfg.as_dict()
+    data["world"]["size_m"] = [24.0, 16.0, 3.0]
+    with pytest.raises(SimConfigError, match="world.size_m' must have 2 elements"):
+        SimConfig.from_dict(data)
+    data["world"]["size_m"] = 24.0
+    with pytest.raises(SimConfigError, match="world.size_m' must be a list"):
+        SimConfig.from_dict(data)

@@ -53,11 +53,11 @@ def from_dict(cls: type[T], data: dict | None, where: str = "config") -> T:
                 raise ConfigError(f"'{where}.{f.name}' must be a mapping")
             kwargs[f.name] = from_dict(hint, value, f"{where}.{f.name}")
         elif typing.get_origin(hint) is tuple or hint is tuple:
-            kwargs[f.name] = tuple(value)
+            kwargs[f.name] = _tuple_of(hint, value, f"{where}.{f.name}")
         elif isinstance(hint, type) and hasattr(hint, "__members__"):
             kwargs[f.name] = hint(value)
-        elif hint is float and isinstance(value, int) and not isinstance(value, bool):
-            kwargs[f.name] = float(value)
+        elif hint in (int, float):
+            kwargs[f.name] = _number(hint, value, f"{where}.{f.name}")
         elif typing.get_origin(hint) in (typing.Union, types.UnionType):
             kwargs[f.name] = value
         else:
@@ -66,6 +66,35 @@ def from_dict(cls: type[T], data: dict | None, where: str = "config") -> T:
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+def _number(kind: type, value: Any, name: str) -> int | float:
+    """``value`` as ``kind`` (int or float; an int is a valid float), else a ConfigError."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"'{name}' must be a number, got {value!r}")
+    if kind is int:
+        if not float(value).is_integer():
+            raise ConfigError(f"'{name}' must be an integer, got {value!r}")
+        return int(value)
+    return float(value)
+
+
+def _tuple_of(hint: Any, value: Any, name: str) -> tuple:
+    """A YAML list as the tuple ``hint`` asks for; numbers are checked like plain fields."""
+    if not isinstance(value, list | tuple):
+        raise ConfigError(f"'{name}' must be a list, got {value!r}")
+    args = typing.get_args(hint)
+    if not args:  # a bare ``tuple``: anything goes
+        return tuple(value)
+    if len(args) == 2 and args[1] is Ellipsis:
+        kinds = (args[0],) * len(value)
+    elif len(args) != len(value):
+        raise ConfigError(f"'{name}' must have {len(args)} elements, got {len(value)}")
+    else:
+        kinds = args
+    return tuple(
+        _number(kind, v, name) if kind in (int, float) else v for kind, v in zip(kinds, value)
+    )
 
 
 def save_yaml(config: Any, path: str | Path) -> None:
