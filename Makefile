@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: setup
-	$(VENV)/bin/fusion-slam demo --out results
+	$(VENV)/bin/fusion-slam demo --out results --overwrite
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from collections.abc import Callable
 from pathlib import Path
 
-from fusion_slam.io.atomic import atomic_path
+from fusion_slam.io.atomic import atomic_path, check_new_output
+from fusion_slam.sim.config import SimConfigError
 
 log = logging.getLogger(__name__)
 
@@ -23,8 +25,11 @@ def run_demo(
     seed: int = 0,
     echo: Callable[[str], None] = log.info,
     backends: tuple[str, ...] = ("gtsam", "ratslam"),
+    overwrite: bool = False,
 ) -> str:
-    """Run the demo and return the Markdown MAE table."""
+    """Run the demo and return the Markdown MAE table. A folder holding earlier results is an
+    error unless ``overwrite`` (then the runs are replaced; a simulated sequence of the same seed
+    and duration is re-used)."""
     from fusion_slam.config import SlamConfig
     from fusion_slam.eval.sequence_plot import plot_sequence_overview
     from fusion_slam.io.sequence import SequenceReader
@@ -32,7 +37,9 @@ def run_demo(
     from fusion_slam.sim.config import preset_config
     from fusion_slam.sim.simulate import simulate_sequence
 
-    out = Path(out)
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise SimConfigError(f"the demo's duration must be > 0 seconds, got {duration_s}")
+    out = check_new_output(out, overwrite, folder=True)
     out.mkdir(parents=True, exist_ok=True)
     seq_path = out / f"seq1_seed{seed}_{duration_s:g}s.h5"
     if not seq_path.exists():
@@ -51,7 +58,8 @@ def run_demo(
     for backend in backends:
         config = dataclasses.replace(SlamConfig(), modality="fusion", backend=backend)
         echo(f"running fusion / {backend} ...")
-        result = run_sequence(seq_path, out / f"fusion_{backend}", config, progress=True)
+        run_dir = out / f"fusion_{backend}"
+        result = run_sequence(seq_path, run_dir, config, progress=True, overwrite=overwrite)
         m = result.metrics or {}
         rows.append((f"DVS-Radar ({backend})", m, result))
     odometry = rows[0][1]

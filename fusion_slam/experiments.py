@@ -81,6 +81,24 @@ def prepare_sequences(
     return paths
 
 
+def check_compare_folder(out_dir: Path, overwrite: bool) -> None:
+    """A compare folder may hold earlier simulated ``sequences/`` (they are re-used); earlier
+    runs or tables are an error unless ``overwrite`` (then they are replaced)."""
+    from fusion_slam.io.atomic import check_new_output
+
+    out_dir = check_new_output(out_dir, overwrite=True, folder=True)
+    earlier = (
+        sorted(p.name for p in out_dir.iterdir() if p.name != "sequences")
+        if out_dir.is_dir()
+        else []
+    )
+    if earlier and not overwrite:
+        raise ExperimentError(
+            f"{out_dir} holds earlier results ({', '.join(earlier[:3])}"
+            f"{', ...' if len(earlier) > 3 else ''}); choose another --out or pass --overwrite"
+        )
+
+
 def run_one(spec: RunSpec, out_dir: str, base_config: dict | None = None) -> dict:
     """Run one cell (in a worker process) and return its metrics row."""
     from fusion_slam.config import from_dict
@@ -96,7 +114,9 @@ def run_one(spec: RunSpec, out_dir: str, base_config: dict | None = None) -> dic
     config = dataclasses.replace(
         config, modality=spec.modality, backend=spec.backend, frontend=frontend
     )
-    result = run_sequence(spec.sequence_path, Path(out_dir) / spec.name, config, plots=False)
+    # check_compare_folder has decided whether earlier results may be replaced
+    run_dir = Path(out_dir) / spec.name
+    result = run_sequence(spec.sequence_path, run_dir, config, plots=False, overwrite=True)
     row = {
         "run": spec.name,
         "sequence": Path(spec.sequence).stem,
@@ -131,8 +151,10 @@ def run_matrix(
             executor = Client(scheduler, timeout=5)
         except OSError as exc:
             raise ExperimentError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
+    elif jobs < 1:
+        raise ExperimentError(f"--jobs must be >= 1, got {jobs}")
     else:
-        executor = ProcessPoolExecutor(max_workers=max(1, jobs))
+        executor = ProcessPoolExecutor(max_workers=jobs)
     try:
         futures = [executor.submit(run_one, s, str(out_dir), base_config) for s in specs]
         return [f.result() for f in futures]

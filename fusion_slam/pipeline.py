@@ -10,7 +10,8 @@
 - ``config.yaml`` (the full config used) and ``run_info.json`` (timing, ``complete`` flag);
 - ``metrics.json`` when ground truth exists, and PNG plots.
 
-Every file is written under a temporary name and renamed. The three logs that grow with the
+The run is written into a temporary folder beside ``out_dir`` and renamed into place at the end
+(an ``out_dir`` with earlier results is an error unless ``overwrite=True``). The three logs that grow with the
 flight time (dense odometry, closure verdicts, re-use rows) are streamed to their temporary files
 as the run goes (``fusion_slam.io.run_log``), so that the run's memory does not grow with them.
 A run interrupted by Ctrl-C still writes what it has, with ``complete: false`` in
@@ -23,6 +24,7 @@ import dataclasses
 import gc
 import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,11 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from fusion_slam.config import SlamConfig, save_yaml, to_dict
-from fusion_slam.io.atomic import atomic_path
+from fusion_slam.io.atomic import atomic_path, staged_dir
 from fusion_slam.io.run_log import CLOSURES_FILE, ODOMETRY_FILE, RunLogWriter
 from fusion_slam.io.sequence import SequenceReader
 from fusion_slam.memory import release_free_memory
-from fusion_slam.slam import Slam, check_streams
+from fusion_slam.slam import Slam, SlamError, check_streams
 
 log = logging.getLogger(__name__)
 
@@ -72,12 +74,40 @@ def run_sequence(
     plots: bool = True,
     max_duration_s: float | None = None,
     on_chunk: Callable[[float], None] | None = None,
+    overwrite: bool = False,
 ) -> RunResult:
     """Run SLAM on a sequence file and write every output into ``out_dir``. ``on_chunk`` (for
-    progress reporting) is called after every 100 ms chunk with the flight seconds done."""
-    config = config or SlamConfig()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    progress reporting) is called after every 100 ms chunk with the flight seconds done.
+
+    The run is written into a temporary folder beside ``out_dir`` that replaces it at the end
+    (``fusion_slam.io.atomic.staged_dir``): a folder holding earlier results is an error unless
+    ``overwrite``, and a run that fails leaves it as it was."""
+    if max_duration_s is not None and not (math.isfinite(max_duration_s) and max_duration_s > 0):
+        raise SlamError(f"the duration to process must be > 0 seconds, got {max_duration_s}")
+    final_dir = Path(out_dir)
+    with staged_dir(final_dir, overwrite) as work_dir:
+        result = _run_into(
+            sequence_path,
+            work_dir,
+            config or SlamConfig(),
+            progress,
+            plots,
+            max_duration_s,
+            on_chunk,
+        )
+    return dataclasses.replace(result, out_dir=final_dir)
+
+
+def _run_into(
+    sequence_path: str | Path,
+    out_dir: Path,
+    config: SlamConfig,
+    progress: bool,
+    plots: bool,
+    max_duration_s: float | None,
+    on_chunk: Callable[[float], None] | None,
+) -> RunResult:
+    """:func:`run_sequence` writing into the (temporary) folder ``out_dir``."""
     with SequenceReader(sequence_path) as reader:
         summary = reader.summary()
         check_streams(

@@ -20,3 +20,13 @@ def write_radar_imu_copy(source: Path, target: Path, **meta_changes) -> Path:
             imu = reader.read_imu()
             writer.append_imu(imu.t_us, imu.gyro_rad_s)
     return target
+
+
+def one_error_line(capsys, argv: list[str]) -> str:
+    """Run the CLI on ``argv``; assert exit 2 with exactly one ``error: ...`` line on stderr."""
+    from fusion_slam.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    return err[0]

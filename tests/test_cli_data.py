@@ -6,6 +6,7 @@ import json
 
 import pytest
 from conftest import shared_file
+from helpers import one_error_line
 
 from fusion_slam.cli import main
 
@@ -19,13 +20,6 @@ INFO_KEYS = {
     "sensor_width",
     "sensor_height",
 }
-
-
-def _one_error_line(capsys, argv) -> str:
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: "), err
-    return err[0]
 
 
 def test_convert_bag_then_info_json(shared_data, tmp_path, capsys):
@@ -63,9 +57,9 @@ def test_info_on_truncated_and_foreign_files(tmp_path, capsys, shared_data):
     assert main(["convert", str(src), "--out", str(good)]) == 0
     cut = tmp_path / "cut.h5"
     cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
-    assert "cut.h5" in _one_error_line(capsys, ["info", str(cut)])
-    assert "not found" in _one_error_line(capsys, ["info", str(tmp_path / "none.h5")])
-    assert "cut.h5" in _one_error_line(capsys, ["info", "--json", str(cut)])
+    assert "cut.h5" in one_error_line(capsys, ["info", str(cut)])
+    assert "not found" in one_error_line(capsys, ["info", str(tmp_path / "none.h5")])
+    assert "cut.h5" in one_error_line(capsys, ["info", "--json", str(cut)])
 
 
 @pytest.mark.parametrize(
@@ -78,24 +72,24 @@ def test_info_on_truncated_and_foreign_files(tmp_path, capsys, shared_data):
 def test_convert_undetectable_input(tmp_path, capsys, name, content, expect):
     src = tmp_path / name
     src.write_text(content)
-    assert expect in _one_error_line(capsys, ["convert", str(src), "--out", str(tmp_path / "o.h5")])
+    assert expect in one_error_line(capsys, ["convert", str(src), "--out", str(tmp_path / "o.h5")])
     assert not (tmp_path / "o.h5").exists()
 
 
 def test_convert_bad_options(tmp_path, capsys, shared_data):
     src = shared_file(shared_data, "events/ecd/boxes_rotation_events.txt")
     out = str(tmp_path / "o.h5")
-    assert "not found" in _one_error_line(capsys, ["convert", str(tmp_path / "no.bag"), "-o", out])
-    msg = _one_error_line(capsys, ["convert", str(src), "-o", out, "--extrinsics", str(src)])
+    assert "not found" in one_error_line(capsys, ["convert", str(tmp_path / "no.bag"), "-o", out])
+    msg = one_error_line(capsys, ["convert", str(src), "-o", out, "--extrinsics", str(src)])
     assert "extrinsics" in msg
     yaml = tmp_path / "calib.yaml"
     yaml.write_text("l_b_r_x: 0.1\nl_b_r_y: 0\nl_b_r_z: 0\n")
-    assert "q_b_r_x" in _one_error_line(capsys, ["convert", str(src), "-o", out, "--extrinsics", str(yaml)])  # fmt: skip
-    msg = _one_error_line(capsys, ["convert", str(src), "-o", out, "--sensor-size", "big"])
+    assert "q_b_r_x" in one_error_line(capsys, ["convert", str(src), "-o", out, "--extrinsics", str(yaml)])  # fmt: skip
+    msg = one_error_line(capsys, ["convert", str(src), "-o", out, "--sensor-size", "big"])
     assert "--sensor-size" in msg
-    msg = _one_error_line(capsys, ["convert", str(src), "-o", out, "--format", "mp4"])
+    msg = one_error_line(capsys, ["convert", str(src), "-o", out, "--format", "mp4"])
     assert "unknown format 'mp4'" in msg and "rosbag" in msg
-    msg = _one_error_line(capsys, ["convert", str(src), "-o", out, "--radar-frame", "enu"])
+    msg = one_error_line(capsys, ["convert", str(src), "-o", out, "--radar-frame", "enu"])
     assert "unknown radar frame 'enu'" in msg
     assert not (tmp_path / "o.h5").exists()
 
@@ -105,5 +99,5 @@ def test_convert_does_not_overwrite_its_input(tmp_path, capsys, shared_data):
     out = tmp_path / "e.h5"
     assert main(["convert", str(src), "--out", str(out)]) == 0
     capsys.readouterr()
-    msg = _one_error_line(capsys, ["convert", str(out), "--out", str(out), "--format", "tum"])
+    msg = one_error_line(capsys, ["convert", str(out), "--out", str(out), "--format", "tum"])
     assert "overwrite the input" in msg

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import shared_file
+from helpers import one_error_line
 
-from fusion_slam.cli import main
 from fusion_slam.io.convert import convert
 from fusion_slam.io.sequence import SequenceReader
 
@@ -45,23 +45,16 @@ def test_sample_imu_units(sample):
     assert 8.5 < np.median(np.linalg.norm(imu.accel_m_s2, axis=1)) < 11.5
 
 
-def _one_error_line(capsys, argv) -> str:
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: "), err
-    return err[0]
-
-
 def test_truncated_and_foreign_files(shared_data, tmp_path, capsys):
     data = shared_file(shared_data, SAMPLE).read_bytes()
     cut = tmp_path / "cut.aedat4"
     cut.write_bytes(data[: len(data) // 2])
     out = tmp_path / "o.h5"
-    msg = _one_error_line(capsys, ["convert", str(cut), "--out", str(out)])
+    msg = one_error_line(capsys, ["convert", str(cut), "--out", str(out)])
     assert "cut.aedat4" in msg and "AEDAT4" in msg
     assert not out.exists() and not list(tmp_path.glob(".o.h5.tmp*"))
     foreign = tmp_path / "foreign.aedat4"
     foreign.write_text("#!AER-DAT2.0\nnot this format\n")
-    msg = _one_error_line(capsys, ["convert", str(foreign), "--out", str(out)])
+    msg = one_error_line(capsys, ["convert", str(foreign), "--out", str(out)])
     assert "not a readable AEDAT4 file" in msg or "truncated" in msg
     assert not out.exists()

@@ -103,7 +103,8 @@ def test_bad_text_through_cli(tmp_path, capsys, text, expect):
     src.write_text(text)
     out = tmp_path / "o.h5"
     out.write_bytes(b"previous good file")
-    assert main(["convert", str(src), "--out", str(out), "--format", "ecd"]) == 2
+    # even with --overwrite, a conversion that fails leaves the earlier file as it was
+    assert main(["convert", str(src), "--out", str(out), "--format", "ecd", "--overwrite"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and expect in err[0], err
     assert out.read_bytes() == b"previous good file"

@@ -110,7 +110,7 @@ def test_convert_attaches_gt_and_info_reads_it(shared_data, tmp_path, capsys):
     capsys.readouterr()
     bad = tmp_path / "bad.tum"
     bad.write_text("0 1 2\n")
-    assert main(["convert", str(events), "--out", str(out), "--gt", str(bad)]) == 2
+    assert main(["convert", str(events), "--out", str(out), "--gt", str(bad), "--overwrite"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.tum" in err[0]
 

@@ -23,6 +23,11 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progr
     )
 
 
+def overwrite_option(help_text: str = "Replace OUT if it exists."):
+    """The ``--overwrite`` flag: without it a command refuses to replace earlier outputs."""
+    return typer.Option(False, "--overwrite", help=help_text)
+
+
 def emit_json(payload: dict) -> None:
     """Print one JSON object on one line (the last line of a ``--json`` command)."""
     typer.echo(json.dumps(payload, default=_jsonable))

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from fusion_slam.cli._app import app, emit_json
+from fusion_slam.cli._app import app, emit_json, overwrite_option
 
 
 @app.command()
@@ -51,8 +51,8 @@ def _parse_size(text: str | None) -> tuple[int, int] | None:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise ConversionError(f"--sensor-size must look like 240x180, got {text!r}") from None
-    if width <= 0 or height <= 0:
-        raise ConversionError(f"--sensor-size must be positive, got {text!r}")
+    if not (0 < width <= 65535 and 0 < height <= 65535):
+        raise ConversionError(f"--sensor-size must be 1..65535 x 1..65535 pixels, got {text!r}")
     return width, height
 
 
@@ -92,11 +92,18 @@ def convert(
         None, help="Event sensor size WxH where the format has none (ECD text)."
     ),
     name: str | None = typer.Option(None, help="Sequence name (default: from INPUT)."),
+    overwrite: bool = overwrite_option(),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Convert a ROS1/ROS2 bag, AEDAT4 file, Event Camera Dataset text or TUM trajectory."""
-    from fusion_slam.io.convert import ConvertOptions, read_radar_extrinsics
+    from fusion_slam.io.atomic import check_new_output
+    from fusion_slam.io.convert import ConversionError, ConvertOptions, read_radar_extrinsics
     from fusion_slam.io.convert import convert as run_convert
+
+    if out.suffix.lower() not in (".h5", ".hdf5"):
+        raise ConversionError(f"--out must be an .h5 file, got {out}")
+    if out.resolve() != input_path.resolve():  # (convert itself refuses to replace its input)
+        check_new_output(out, overwrite)
 
     radar_to_body, frame_ms = None, None
     if extrinsics is not None:

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from fusion_slam import FusionSlamError
-from fusion_slam.cli._app import app, emit_json
+from fusion_slam.cli._app import app, emit_json, overwrite_option
 
 graph_app = typer.Typer(
     help="2D pose-graph tools on g2o files (VERTEX_SE2 / EDGE_SE2).", no_args_is_help=True
@@ -31,6 +31,7 @@ def optimize(
     max_iterations: int = typer.Option(100, "--max-iterations", help="LM iterations (gtsam)."),
     correction: float = typer.Option(0.5, "--correction", help="Relaxation rate (ratslam)."),
     max_sweeps: int = typer.Option(2000, "--max-sweeps", help="Relaxation sweeps (ratslam)."),
+    overwrite: bool = overwrite_option(),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object last."),
 ) -> None:
     """Optimise FILE from its initial estimate; print the GTSAM error, iterations and time.
@@ -42,6 +43,16 @@ def optimize(
         raise GraphCliError(f"--backend must be one of {GRAPH_BACKENDS}, got '{backend}'")
     if out.suffix.lower() != ".g2o":
         raise GraphCliError(f"--out must be a .g2o file, got {out}")
+    if out.resolve() == file.resolve():
+        raise GraphCliError("--out must differ from the input file (its estimates would be lost)")
+    for name, value in (("--max-iterations", max_iterations), ("--max-sweeps", max_sweeps)):
+        if value < 1:
+            raise GraphCliError(f"{name} must be >= 1, got {value}")
+    if not 0 < correction <= 1:
+        raise GraphCliError(f"--correction must be in (0, 1], got {correction}")
+    from fusion_slam.io.atomic import check_new_output
+
+    check_new_output(out, overwrite)
     from fusion_slam.graph.optimize import gtsam_error, optimize_gtsam, with_poses
     from fusion_slam.io.g2o import read_g2o, write_g2o
 

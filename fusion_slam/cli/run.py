@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from fusion_slam.cli._app import app, emit_json
+from fusion_slam.cli._app import app, emit_json, overwrite_option
 
 MODALITY_HELP = "fusion (DVS+ / DVS- / radar), dvs or radar."
 BACKEND_HELP = "gtsam (pose graph) or ratslam (experience-map relaxation)."
@@ -52,6 +52,7 @@ def run(
     config_file: Path = typer.Option(None, "--config", help="YAML config (defaults: paper)."),
     duration: float = typer.Option(None, "--duration", help="Process only the first S seconds."),
     no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
+    overwrite: bool = overwrite_option("Replace the results folder if it holds earlier results."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Run SLAM on a sequence and write trajectory, graph, closures, map, config and metrics."""
@@ -65,6 +66,7 @@ def run(
         progress=not json_out,
         plots=not no_plots,
         max_duration_s=duration,
+        overwrite=overwrite,
     )
     payload = {
         "out_dir": str(result.out_dir),
@@ -123,12 +125,21 @@ def compare(
     jobs: int = typer.Option(2, "--jobs", help="Local worker processes."),
     scheduler: str = typer.Option(None, "--scheduler", help="Dask scheduler address."),
     config_file: Path = typer.Option(None, "--config", help="Base YAML config."),
+    overwrite: bool = overwrite_option("Replace earlier runs and tables in the folder."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """Run the sequences x modalities x back-ends matrix and write Table-II style tables."""
+    """Run the sequences x modalities x back-ends matrix and write Table-II style tables.
+    Simulated sequences already in ``OUT/sequences`` are re-used."""
     from fusion_slam.config import to_dict
-    from fusion_slam.experiments import RunSpec, prepare_sequences, run_matrix, write_tables
+    from fusion_slam.experiments import (
+        RunSpec,
+        check_compare_folder,
+        prepare_sequences,
+        run_matrix,
+        write_tables,
+    )
 
+    check_compare_folder(out, overwrite)
     base = to_dict(_load_config(config_file, None, None))
     seq_paths = prepare_sequences(list(sequences), list(seeds), out, duration)
     thetas = list(theta) or [None]
@@ -154,9 +165,10 @@ def demo(
     out: Path = typer.Option(Path("results"), "--out", help="Results folder."),
     duration: float = typer.Option(90.0, "--duration", help="Seconds of seq1 to simulate."),
     seed: int = typer.Option(0, "--seed"),
+    overwrite: bool = overwrite_option("Replace the demo's earlier results in the folder."),
 ) -> None:
     """Simulate a short seq1, run fusion with both back-ends, print the MAE table."""
     from fusion_slam.demo import run_demo
 
-    table = run_demo(out, duration_s=duration, seed=seed, echo=typer.echo)
+    table = run_demo(out, duration_s=duration, seed=seed, echo=typer.echo, overwrite=overwrite)
     typer.echo(table)

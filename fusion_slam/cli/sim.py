@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from fusion_slam.cli._app import app, emit_json
+from fusion_slam.cli._app import app, emit_json, overwrite_option
 
 
 @app.command()
@@ -22,6 +22,7 @@ def simulate(
         "--trajectory",
         help="Fly this TUM / rpg_esim CSV trajectory (projected to 2D) in a room built around it.",
     ),
+    overwrite: bool = overwrite_option(),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object last."),
 ) -> None:
     """Simulate a drone flight (DVS events, gray frames, radar, gyro, ground truth) to OUT.
@@ -29,6 +30,9 @@ def simulate(
     seq1 loops twice around the west block of racks (~2.5 min), seq2 tours every aisle with
     revisits (~5 min), seq3 flies both with the lights switched off and on at random times.
     """
+    import math
+
+    from fusion_slam.io.atomic import check_new_output
     from fusion_slam.sim import PRESETS, preset_config, run_simulation
     from fusion_slam.sim.config import SimConfigError
 
@@ -38,10 +42,11 @@ def simulate(
         raise SimConfigError(f"--out must be an .h5 file, got {out}")
     if trajectory is not None and not trajectory.is_file():
         raise SimConfigError(f"--trajectory file not found: {trajectory}")
-    if duration is not None and not duration > 0:
-        raise SimConfigError(f"--duration must be > 0, got {duration}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise SimConfigError(f"--duration must be > 0 seconds, got {duration}")
     if seed < 0:
         raise SimConfigError(f"--seed must be >= 0, got {seed}")
+    check_new_output(out, overwrite)
     config = preset_config(preset, seed=seed, duration_s=duration, trajectory_file=trajectory)
     path, stats = run_simulation(config, out)
     summary = {

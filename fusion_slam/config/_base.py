@@ -105,21 +105,31 @@ def save_yaml(config: Any, path: str | Path) -> None:
         Path(tmp).write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
 
 
-def load_yaml(cls: type[T], path: str | Path) -> T:
-    """Read a YAML config file into ``cls``; a missing or malformed file is a ConfigError."""
+def read_yaml_mapping(path: str | Path, what: str = "config file") -> dict:
+    """The mapping in YAML file ``path``; a missing, unreadable, malformed or non-mapping file is
+    one ConfigError line (a syntax error names its line and column). Empty file: ``{}``."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
+        raise ConfigError(f"{what} not found: {path}")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} {path} is not a text (YAML) file") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"config file {path} is not valid YAML{at}: {problem}") from None
+        raise ConfigError(f"{what} {path} is not valid YAML{at}: {problem}") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"config file {path} must hold a mapping")
-    return from_dict(cls, data, where=path.stem)
+        raise ConfigError(f"{what} {path} must hold a mapping")
+    return data
+
+
+def load_yaml(cls: type[T], path: str | Path) -> T:
+    """Read a YAML config file into ``cls``; a missing or malformed file is a ConfigError."""
+    return from_dict(cls, read_yaml_mapping(path), where=Path(path).stem)
 
 
 def require_positive(where: str, **values: float) -> None:

@@ -265,17 +265,14 @@ def read_radar_extrinsics(path: str | Path) -> RadarExtrinsics:
     ``q_b_r``; ``radar_frame: ros`` says it is the ROS frame (x forward, y left), which is then
     composed with the TI -> ROS axis swap. The result always maps TI-convention points.
     """
-    import yaml
+    from fusion_slam.config import ConfigError
+    from fusion_slam.config._base import read_yaml_mapping
 
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConversionError(f"extrinsics file not found: {path}") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise ConversionError(f"cannot read extrinsics {path}: {exc}") from None
-    if not isinstance(data, dict):
-        raise ConversionError(f"extrinsics {path}: expected a YAML mapping")
+        data = read_yaml_mapping(path, "extrinsics file")
+    except ConfigError as exc:
+        raise ConversionError(str(exc)) from None
     try:
         if "radar_to_body" in data:
             matrix = np.asarray(data["radar_to_body"], dtype=np.float64)

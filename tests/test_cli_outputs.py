@@ -1,0 +1,148 @@
+"""Commands never replace earlier results unless asked (``--overwrite``), a failed run leaves
+them as they were, and bad output paths or option values are one ``error:`` line."""
+
+from __future__ import annotations
+
+import pytest
+from helpers import one_error_line
+
+from fusion_slam.cli import main
+
+
+def _run(seq, out, *extra) -> list[str]:
+    return ["run", str(seq), "--out", str(out), "--duration", "2", "--no-plots", *extra]
+
+
+def _files(folder) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_run_keeps_earlier_results_unless_overwrite(short_seq1, tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(_run(short_seq1, out)) == 0
+    earlier = _files(out)
+    assert "metrics.json" in earlier and "run_info.json" in earlier
+    capsys.readouterr()
+    msg = one_error_line(capsys, _run(short_seq1, out, "--modality", "radar"))
+    assert "holds earlier results" in msg and "--overwrite" in msg
+    assert _files(out) == earlier
+    # a re-run that fails, even with --overwrite, leaves the earlier results as they were
+    msg = one_error_line(capsys, _run(short_seq1, out, "--overwrite", "--config", "/nope.yaml"))
+    assert "config file not found" in msg
+    radar_only = tmp_path / "no_events.h5"
+    from helpers import write_radar_imu_copy
+
+    write_radar_imu_copy(short_seq1, radar_only)
+    msg = one_error_line(capsys, _run(radar_only, out, "--overwrite", "--modality", "dvs"))
+    assert "needs DVS events" in msg
+    assert _files(out) == earlier
+    assert main(_run(short_seq1, out, "--overwrite", "--modality", "radar")) == 0
+    assert '"modality": "radar"' in (out / "run_info.json").read_text()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left
+
+
+def test_run_into_an_empty_folder_is_fine(short_seq1, tmp_path):
+    out = tmp_path / "empty"
+    out.mkdir()
+    assert main(_run(short_seq1, out, "--modality", "radar")) == 0
+    assert (out / "trajectory.tum").is_file()
+
+
+@pytest.mark.parametrize("duration", ["0", "-2", "nan", "inf"])
+def test_run_rejects_a_bad_duration(short_seq1, tmp_path, capsys, duration):
+    argv = ["run", str(short_seq1), "--out", str(tmp_path / "r"), "--duration", duration]
+    assert "duration to process must be > 0" in one_error_line(capsys, argv)
+    assert not (tmp_path / "r").exists()
+
+
+def test_bad_output_paths(short_seq1, tmp_path, capsys):
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("mine")
+    assert "is a file" in one_error_line(capsys, _run(short_seq1, a_file))
+    assert "is a file, not a folder" in one_error_line(capsys, _run(short_seq1, a_file / "sub"))
+    argv = ["simulate", "--out", str(a_file / "x.h5"), "--duration", "1"]
+    assert "is a file, not a folder" in one_error_line(capsys, argv)
+    argv = ["demo", "--out", str(a_file)]
+    assert "is a file" in one_error_line(capsys, argv)
+    assert a_file.read_text() == "mine"
+
+
+def test_simulate_and_convert_refuse_an_existing_output(tmp_path, capsys):
+    out = tmp_path / "s.h5"
+    out.write_bytes(b"earlier")
+    argv = ["simulate", "--out", str(out), "--duration", "1"]
+    assert "exists; choose another name or pass --overwrite" in one_error_line(capsys, argv)
+    assert "--duration must be > 0" in one_error_line(
+        capsys, ["simulate", "--out", str(tmp_path / "n.h5"), "--duration", "inf"]
+    )
+    trajectory = tmp_path / "t.tum"
+    trajectory.write_text("0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n")
+    argv = ["convert", str(trajectory), "--out", str(out)]
+    assert "exists" in one_error_line(capsys, argv)
+    assert "must be an .h5 file" in one_error_line(
+        capsys, ["convert", str(trajectory), "--out", str(tmp_path / "x.txt")]
+    )
+    argv = ["convert", str(trajectory), "--out", str(tmp_path / "e.h5"), "--sensor-size", "70000x2"]
+    assert "1..65535" in one_error_line(capsys, argv)
+    assert out.read_bytes() == b"earlier"
+
+
+def _g2o(path) -> None:
+    path.write_text(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1.1 0 0\nEDGE_SE2 0 1 1 0 0 100 0 0 100 0 100\n"
+    )
+
+
+def test_graph_optimize_keeps_its_input_and_earlier_outputs(tmp_path, capsys):
+    graph = tmp_path / "g.g2o"
+    _g2o(graph)
+    before = graph.read_text()
+    argv = ["graph", "optimize", str(graph), "--out", str(graph)]
+    assert "must differ from the input" in one_error_line(capsys, argv)
+    out = tmp_path / "o.g2o"
+    assert main(["graph", "optimize", str(graph), "--out", str(out)]) == 0
+    capsys.readouterr()
+    written = out.read_text()
+    argv = ["graph", "optimize", str(graph), "--out", str(out)]
+    assert "exists" in one_error_line(capsys, argv)
+    assert out.read_text() == written and graph.read_text() == before
+    argv += ["--overwrite", "--max-iterations", "-5"]
+    assert "--max-iterations must be >= 1" in one_error_line(capsys, argv)
+    argv = ["graph", "optimize", str(graph), "--out", str(out), "--overwrite"]
+    assert main(argv) == 0
+
+
+def test_compare_refuses_earlier_results_and_bad_jobs(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    (out / "sequences").mkdir(parents=True)  # simulated sequences are re-used, not results
+    argv = ["compare", "--out", str(out), "--sequences", "nope.h5", "--jobs", "0"]
+    assert "is neither a preset" in one_error_line(capsys, argv)
+    (out / "table.md").write_text("earlier")
+    argv = ["compare", "--out", str(out), "--sequences", "seq1"]
+    assert "holds earlier results (table.md)" in one_error_line(capsys, argv)
+    assert (out / "table.md").read_text() == "earlier"
+
+
+def test_run_matrix_rejects_zero_jobs(tmp_path):
+    from fusion_slam.experiments import ExperimentError, run_matrix
+
+    with pytest.raises(ExperimentError, match="--jobs must be >= 1"):
+        run_matrix([], tmp_path, jobs=0)
+
+
+def test_demo_refuses_a_folder_with_results(tmp_path, capsys):
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "demo_table.md").write_text("earlier")
+    assert "holds earlier results" in one_error_line(capsys, ["demo", "--out", str(out)])
+    assert "duration must be > 0" in one_error_line(
+        capsys, ["demo", "--out", str(tmp_path / "d2"), "--duration", "-1"]
+    )
+    assert (out / "demo_table.md").read_text() == "earlier"
+
+
+def test_binary_config_file_is_one_line(short_seq1, tmp_path, capsys):
+    config = tmp_path / "c.yaml"
+    config.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
+    msg = one_error_line(capsys, _run(short_seq1, tmp_path / "r", "--config", str(config)))
+    assert "is not a text (YAML) file" in msg
