@@ -160,7 +160,8 @@ def _run_into(
         last_us = logs.last_odometry_t_us
         processed_s = duration_s if complete or last_us is None else (last_us - t0_us) * 1e-6
         rtf = processed_s / wall_s if wall_s > 0 else float("inf")
-        has_ground_truth = _write_ground_truth(reader, out_dir / "ground_truth.tum")
+        n_ground_truth = _write_ground_truth(reader, out_dir / "ground_truth.tum")
+        has_ground_truth = n_ground_truth > 0
         world_segments = reader.meta.extra.get("world_segments_m")
         n_nodes = int(slam.backend.node_poses().shape[0])
         info = {
@@ -178,6 +179,10 @@ def _run_into(
             "backend_time_s": slam.backend_time_s,
             "radar_updates": slam.n_radar_updates,
             "radar_updates_without_velocity": slam.n_radar_rejected,
+            # what `fusion-slam eval` must find again (a damaged folder is an error, not
+            # quietly thinner metrics)
+            "ground_truth_poses": n_ground_truth,
+            "has_world_segments": bool(world_segments),
         }
     similarity = _write_outputs(slam, out_dir, world_segments, info)
     plot_data = _PlotData.of(slam, similarity) if plots else None
@@ -253,8 +258,8 @@ def _write_outputs(
     return similarity, step
 
 
-def _write_ground_truth(reader: SequenceReader, path: Path) -> bool:
-    """Write the sequence's ground truth (if any) as TUM; whether it had any. The poses are not
+def _write_ground_truth(reader: SequenceReader, path: Path) -> int:
+    """Write the sequence's ground truth (if any) as TUM; the number of poses. The poses are not
     kept: the evaluation and the plots read the file back, so a long flight's ground truth is not
     held twice."""
     from fusion_slam.io.tum import write_tum
@@ -262,7 +267,7 @@ def _write_ground_truth(reader: SequenceReader, path: Path) -> bool:
     truth = reader.read_ground_truth()
     if truth.size:
         write_tum(path, truth["t_us"], truth["x_m"], truth["y_m"], truth["yaw_rad"])
-    return bool(truth.size)
+    return int(truth.size)
 
 
 @dataclass(frozen=True)

@@ -96,6 +96,8 @@ def make_run(
         "sequence_name": "seq1",
         "modality": "fusion",
         "backend": "gtsam",
+        "ground_truth_poses": int(gt.size) if ground_truth else 0,
+        "has_world_segments": ground_truth,
     }
     (root / "run_info.json").write_text(json.dumps(info))
     (root / "config.yaml").write_text("modality: fusion\nbackend: gtsam\n")
@@ -139,12 +141,32 @@ def test_run_trajectory_reader_round_trip(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "name", ["run_info.json", "trajectory.tum", "trajectory_odometry.tum", "loop_closures.csv"]
+    "name",
+    [
+        "run_info.json",
+        "trajectory.tum",
+        "trajectory_odometry.tum",
+        "loop_closures.csv",
+        "ground_truth.tum",
+        "world_segments.json",
+        "obstacles.ply",
+    ],
 )
 def test_missing_file_is_named(tmp_path, name):
     run = make_run(tmp_path / "run")
+    evaluate_run(run)
+    earlier = (run / "metrics.json").read_text()
     (run / name).unlink()
     with pytest.raises(EvaluationError, match=name):
+        evaluate_run(run)
+    assert (run / "metrics.json").read_text() == earlier  # not replaced by thinner metrics
+
+
+def test_cut_ground_truth_is_an_error(tmp_path):
+    run = make_run(tmp_path / "run")
+    lines = (run / "ground_truth.tum").read_text().splitlines(keepends=True)
+    (run / "ground_truth.tum").write_text("".join(lines[:1001]))  # the header and 1000 poses
+    with pytest.raises(EvaluationError, match="holds 1000 poses, but the run wrote 2000"):
         evaluate_run(run)
 
 

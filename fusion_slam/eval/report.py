@@ -218,13 +218,21 @@ def write_metrics(path: str | Path, metrics: dict) -> Path:
     return path
 
 
+def _check_written(info: dict, path: Path, key: str) -> None:
+    """A file the run says it wrote (``run_info[key]`` truthy) must still be there."""
+    if info.get(key) and not path.exists():
+        raise EvaluationError(f"{path} is missing (the run wrote it): cannot evaluate")
+
+
 def evaluate_run(run_dir: str | Path, write: bool = True, **metric_options) -> dict:
     """Compute the metrics of a run folder and (by default) write ``metrics.json`` into it.
 
     ``metric_options`` go to :func:`~fusion_slam.eval.metrics.compute_metrics` (e.g.
-    ``closure_min_time_gap_s``). Without ``ground_truth.tum`` the result has
-    ``has_ground_truth: False`` and no ground-truth-based keys. Raises :class:`EvaluationError`
-    naming the file that is missing or unreadable.
+    ``closure_min_time_gap_s``). Without ``ground_truth.tum`` (a sequence without ground truth)
+    the result has ``has_ground_truth: False`` and no ground-truth-based keys. Raises
+    :class:`EvaluationError` naming the file that is missing, unreadable or not as the run wrote
+    it (``run_info.json`` records the ground-truth poses and whether world segments were written;
+    ``obstacles.ply`` is always written), so a damaged folder never gets thinner metrics.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -236,10 +244,17 @@ def evaluate_run(run_dir: str | Path, write: bool = True, **metric_options) -> d
     odometry = read_trajectory(run_dir / "trajectory_odometry.tum")
     closures = read_closures(run_dir / "loop_closures.csv")
     gt_path = run_dir / "ground_truth.tum"
+    _check_written(info, gt_path, "ground_truth_poses")
     ground_truth = read_trajectory(gt_path) if gt_path.exists() else None
+    n_written = info.get("ground_truth_poses")
+    if ground_truth is not None and isinstance(n_written, int) and ground_truth.size != n_written:
+        raise EvaluationError(
+            f"{gt_path} holds {ground_truth.size} poses, but the run wrote {n_written}"
+        )
     ply = run_dir / "obstacles.ply"
-    map_xy = read_point_cloud_xy(ply) if ply.exists() else None
+    map_xy = read_point_cloud_xy(ply)  # every run writes one (it may hold no points)
     seg_path = run_dir / "world_segments.json"
+    _check_written(info, seg_path, "has_world_segments")
     segments = read_world_segments(seg_path) if seg_path.exists() else None
     if ground_truth is None or ground_truth.size == 0:
         log.warning("%s has no ground truth: only closure counts and timing are reported", run_dir)
