@@ -146,3 +146,16 @@ def test_binary_config_file_is_one_line(short_seq1, tmp_path, capsys):
     config.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
     msg = one_error_line(capsys, _run(short_seq1, tmp_path / "r", "--config", str(config)))
     assert "is not a text (YAML) file" in msg
+
+
+@pytest.mark.parametrize(
+    ("argv", "expect"),
+    [
+        (["run"], "Missing argument 'sequence'. (see 'fusion-slam run --help')"),
+        (["run", "x.h5", "--out", "o", "--frob"], "No such option: --frob"),
+        (["run", "x.h5", "--out", "o", "--duration", "abc"], "Invalid value for '--duration'"),
+        (["frobnicate"], "No such command 'frobnicate'. (see 'fusion-slam --help')"),
+    ],
+)
+def test_usage_errors_are_one_line(capsys, argv, expect):
+    assert expect in one_error_line(capsys, argv)

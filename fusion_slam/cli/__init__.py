@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = expand_list_options(sys.argv[1:] if argv is None else list(argv))
     try:
-        app(args=argv, standalone_mode=False)
+        app(args=argv, prog_name="fusion-slam", standalone_mode=False)
     except FusionSlamError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -59,8 +59,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     except Exception as exc:  # click usage errors arrive here with standalone_mode=False
         # typer may ship its own copy of click, so match click's exceptions by shape, not class
-        if hasattr(exc, "show") and isinstance(getattr(exc, "exit_code", None), int):
-            exc.show()
+        if hasattr(exc, "format_message") and isinstance(getattr(exc, "exit_code", None), int):
+            ctx = getattr(exc, "ctx", None)
+            hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+            print(f"error: {exc.format_message()}{hint}", file=sys.stderr)
             return exc.exit_code
         if type(exc).__name__ == "Abort":
             print("aborted", file=sys.stderr)
