@@ -140,3 +140,24 @@ def test_nan_and_non_pd_information_are_rejected(tmp_path):
         gtsam_error(g, np.full_like(g.poses, np.nan))
     with pytest.raises(G2oError, match="poses for a graph"):
         gtsam_error(g, g.poses[:3])
+
+
+@pytest.mark.parametrize(
+    ("line", "expect"),
+    [
+        ("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1 7 7", "14 fields instead of 12"),
+        ("VERTEX_SE2 1 1 0 0 9", "6 fields instead of 5"),
+    ],
+)
+def test_extra_fields_are_malformed(tmp_path, line, expect):
+    path = tmp_path / "g.g2o"
+    path.write_text(f"VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n{line}\n")
+    with pytest.raises(G2oError, match=f":3: malformed .* {expect}"):
+        read_g2o(path)
+
+
+def test_infinite_edge_is_named(tmp_path):
+    path = tmp_path / "g.g2o"
+    path.write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 inf 0 0 1 0 0 1 0 1\n")
+    with pytest.raises(G2oError, match="edge dx contains NaN or infinite values"):
+        read_g2o(path).validate()

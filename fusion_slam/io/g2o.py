@@ -42,7 +42,7 @@ class PoseGraph2D:
         if uniq.size != self.ids.size:
             raise G2oError(f"duplicate vertex id {int(uniq[np.argmax(counts > 1)])}")
         if not np.all(np.isfinite(self.poses)):
-            raise G2oError("vertex poses contain NaN")
+            raise G2oError("vertex poses contain NaN or infinite values")
 
     def index_of(self) -> dict[int, int]:
         """Map vertex id -> row of ``poses``."""
@@ -57,9 +57,9 @@ class PoseGraph2D:
         e = self.edges
         for name in ("dx", "dy", "dyaw"):
             if not np.all(np.isfinite(e[name])):
-                raise G2oError(f"edge {name} contains NaN")
+                raise G2oError(f"edge {name} contains NaN or infinite values")
         if not np.all(np.isfinite(e["info"])):
-            raise G2oError("edge information matrix contains NaN")
+            raise G2oError("edge information matrix contains NaN or infinite values")
         unknown = [int(v) for v in np.concatenate([e["i"], e["j"]]) if int(v) not in index]
         if unknown:
             raise G2oError(f"edge references unknown vertex {unknown[0]}")
@@ -101,6 +101,12 @@ def read_g2o(path: str | Path) -> PoseGraph2D:
             continue
         tag = parts[0]
         try:
+            expected = {"VERTEX_SE2": 5, "EDGE_SE2": 12}.get(tag)
+            if expected is not None and len(parts) != expected:
+                raise G2oError(
+                    f"{path}:{lineno}: malformed {tag} line: {len(parts)} fields instead of "
+                    f"{expected}"
+                )
             if tag == "VERTEX_SE2":
                 ids.append(int(parts[1]))
                 poses.append((float(parts[2]), float(parts[3]), float(parts[4])))
@@ -108,8 +114,6 @@ def read_g2o(path: str | Path) -> PoseGraph2D:
                 i, j = int(parts[1]), int(parts[2])
                 dx, dy, dth = (float(v) for v in parts[3:6])
                 i11, i12, i13, i22, i23, i33 = (float(v) for v in parts[6:12])
-                if len(parts) < 12:
-                    raise IndexError
                 info = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]])
                 edges.append((i, j, dx, dy, dth, info))
             elif tag in ("VERTEX_SE3:QUAT", "EDGE_SE3:QUAT"):
