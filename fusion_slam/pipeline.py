@@ -117,6 +117,7 @@ def _run_into(
                 "gyro": summary.n_gyro,
                 "events": summary.n_events,
                 "radar": summary.n_radar_frames,
+                "radar_detections": summary.n_radar_detections,
                 "frames": summary.n_frames,
             },
         )

@@ -107,6 +107,11 @@ def check_streams(config: SlamConfig, meta: SequenceMeta, counts: dict[str, int]
             raise SlamError(
                 f"modality '{config.modality}' needs {names[stream]}, but the sequence has none"
             )
+    if "radar" in needs and counts.get("radar_detections", 1) == 0:
+        raise SlamError(
+            f"every one of the sequence's {counts['radar']} radar frames is empty: no radar "
+            "velocity, map or place codes"
+        )
     if "events" in needs and (meta.sensor_width <= 0 or meta.sensor_height <= 0):
         raise SlamError("the sequence has events but no sensor size")
 

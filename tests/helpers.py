@@ -5,9 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def write_radar_imu_copy(source: Path, target: Path, **meta_changes) -> Path:
+def write_radar_imu_copy(
+    source: Path, target: Path, empty_radar: bool = False, **meta_changes
+) -> Path:
     """Copy only the radar and gyro streams of ``source`` (a recording without camera, events or
-    ground truth), with ``meta_changes`` applied to its metadata."""
+    ground truth), with ``meta_changes`` applied to its metadata; ``empty_radar``: every radar
+    frame keeps its time but no detection."""
     import dataclasses
 
     from fusion_slam.io.sequence import SequenceReader, SequenceWriter
@@ -16,7 +19,8 @@ def write_radar_imu_copy(source: Path, target: Path, **meta_changes) -> Path:
         meta = dataclasses.replace(reader.meta, **meta_changes)
         with SequenceWriter(target, meta) as writer:
             for frame in reader.iter_radar_frames():
-                writer.append_radar_frame(frame.t_us, frame.detections)
+                detections = frame.detections[:0] if empty_radar else frame.detections
+                writer.append_radar_frame(frame.t_us, detections)
             imu = reader.read_imu()
             writer.append_imu(imu.t_us, imu.gyro_rad_s)
     return target

@@ -149,6 +149,13 @@ def test_missing_stream_is_named(short_seq1, tmp_path):
     assert (tmp_path / "out_radar" / "obstacles.ply").is_file()
 
 
+def test_all_radar_frames_empty_is_an_error(short_seq1, tmp_path):
+    empty = write_radar_imu_copy(short_seq1, tmp_path / "empty_radar.h5", empty_radar=True)
+    with pytest.raises(SlamError, match="radar frames is empty"):
+        run_sequence(empty, tmp_path / "out", SlamConfig(modality="radar"))
+    assert not (tmp_path / "out").exists()
+
+
 def test_interrupted_run_is_marked_incomplete(short_seq1, tmp_path, monkeypatch):
     calls = {"n": 0}
     original = Slam.step
