@@ -115,7 +115,9 @@ def test_graph_optimize_keeps_its_input_and_earlier_outputs(tmp_path, capsys):
 def test_compare_refuses_earlier_results_and_bad_jobs(tmp_path, capsys):
     out = tmp_path / "cmp"
     (out / "sequences").mkdir(parents=True)  # simulated sequences are re-used, not results
-    argv = ["compare", "--out", str(out), "--sequences", "nope.h5", "--jobs", "0"]
+    argv = ["compare", "--out", str(out), "--sequences", "seq1", "--jobs", "0"]
+    assert "--jobs must be >= 1, got 0" in one_error_line(capsys, argv)
+    argv = ["compare", "--out", str(out), "--sequences", "nope.h5"]
     assert "is neither a preset" in one_error_line(capsys, argv)
     (out / "table.md").write_text("earlier")
     argv = ["compare", "--out", str(out), "--sequences", "seq1"]

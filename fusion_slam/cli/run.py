@@ -132,6 +132,7 @@ def compare(
     Simulated sequences already in ``OUT/sequences`` are re-used."""
     from fusion_slam.config import to_dict
     from fusion_slam.experiments import (
+        ExperimentError,
         RunSpec,
         check_compare_folder,
         prepare_sequences,
@@ -139,6 +140,8 @@ def compare(
         write_tables,
     )
 
+    if jobs < 1:  # before simulating anything
+        raise ExperimentError(f"--jobs must be >= 1, got {jobs}")
     check_compare_folder(out, overwrite)
     base = to_dict(_load_config(config_file, None, None))
     seq_paths = prepare_sequences(list(sequences), list(seeds), out, duration)
