@@ -16,7 +16,12 @@ Layout (every timestamp is int64 microseconds, sorted ascending)::
 
 Writing goes through :class:`SequenceWriter` (append-only, validated, written under a temporary
 name and renamed on success). Reading goes through :class:`SequenceReader`, whose
-:meth:`SequenceReader.iter_chunks` streams time windows without loading the file.
+:meth:`SequenceReader.iter_chunks` streams time windows without loading the file. The reader
+rejects what the writer would never write with one :class:`SequenceFormatError` line naming the
+file and the attribute or dataset: at open it checks the attributes, every dataset's presence,
+dtype, shape and row count, the radar offsets, the event index's shape, sorted times and finite
+floats (large columns in blocks); the events themselves (millions of rows) are checked per window
+as they are read (order, coordinates inside the sensor, polarity, the index entries used).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 import h5py
 import numpy as np
@@ -53,24 +59,21 @@ INDEX_PERIOD_US = 100_000
 _CHUNK = 65536
 _DET_FIELDS = RADAR_DETECTION_DTYPE.names
 _GT_FIELDS = ("x_m", "y_m", "yaw_rad")
+_INTEGERS, _FLOATS = "iu", "f"  # accepted dtype kinds of a column
+_KIND_TEXT = {_INTEGERS: "integers", _FLOATS: "floats"}
+_MAX_SENSOR_SIZE = 1 << 16  # event x and y are uint16
+_SCAN_ROWS = 1 << 16  # rows per block when a column is checked at open (one block held at once)
 
 
 class SequenceFormatError(FusionSlamError):
     """A sequence file is missing, truncated, not HDF5, or breaks the format's rules."""
 
 
-def _sorted_times(name: str, dataset: h5py.Dataset) -> SortedTimes:
-    try:
-        return SortedTimes(dataset)
-    except UnsortedTimesError:
-        raise SequenceFormatError(f"{name} timestamps are not sorted") from None
-
-
 class _GroundTruthStream:
     """Ground-truth poses of a time window, read forward chunk by chunk (not the whole track)."""
 
-    def __init__(self, group: h5py.Group):
-        self.t_us = _sorted_times("ground truth", group["t_us"])
+    def __init__(self, group: h5py.Group, t_us: SortedTimes):
+        self.t_us = t_us
         self.columns = {n: BlockColumn(group[n]) for n in _GT_FIELDS}
 
     def between(self, t0_us: int, t1_us: int) -> np.ndarray:
@@ -86,6 +89,14 @@ class _GroundTruthStream:
 def _check_finite(name: str, values: np.ndarray) -> None:
     if values.dtype.kind == "f" and values.size and not np.all(np.isfinite(values)):
         raise SequenceFormatError(f"{name} contains NaN or infinite values")
+
+
+def _sensor_size_range(n_events: int) -> tuple[int, int, str]:
+    """``(low, high, why)`` for ``sensor_width`` / ``sensor_height``: within the uint16 event
+    coordinates, and above 0 when there are events (``why`` says so in a message)."""
+    if n_events:
+        return 1, _MAX_SENSOR_SIZE, f" (the file holds {n_events} events)"
+    return 0, _MAX_SENSOR_SIZE, ""
 
 
 def _check_sorted(name: str, t_us: np.ndarray, last_t_us: int | None) -> None:
@@ -267,6 +278,11 @@ class SequenceWriter(CommitOnExit):
         """Finish the file and rename it into place."""
         if self._closed:
             return
+        try:
+            self._check_sensor_size()
+        except SequenceFormatError:
+            self.abort()
+            raise
         f = self._file
         m = self.meta
         f.attrs["name"] = m.name
@@ -286,6 +302,16 @@ class SequenceWriter(CommitOnExit):
         os.replace(self._tmp, self.path)
         self._closed = True
         log.info("wrote %s", self.path)
+
+    def _check_sensor_size(self) -> None:
+        """The sensor size is one the reader accepts (see :func:`_sensor_size_range`)."""
+        low, high, why = _sensor_size_range(len(self._events["t_us"]))
+        for key in ("sensor_width", "sensor_height"):
+            value = int(getattr(self.meta, key))
+            if not low <= value <= high:
+                raise SequenceFormatError(
+                    f"{self.path}: {key} is {value}; expected an integer from {low} to {high}{why}"
+                )
 
     def abort(self) -> None:
         """Drop the temporary file; an existing file at ``path`` is untouched."""
@@ -327,6 +353,183 @@ class SequenceSummary:
         return dict(self.__dict__)
 
 
+def _label(obj: h5py.HLObject) -> str:
+    """An object's path as messages name it: ``radar/x_m`` (no leading slash)."""
+    return obj.name.lstrip("/")
+
+
+def _is_int(value: object) -> bool:
+    """True for a Python or NumPy integer scalar (not a bool)."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def _show(value: object) -> str:
+    """A short text for an attribute value in a message."""
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape}"
+    return repr(value) if isinstance(value, str | bytes) else str(value)
+
+
+def _shape_text(width: tuple[int | None, ...]) -> str:
+    """``(n,)``, ``(n, 3)``, ``(n, h, w)``: the expected shape of a column (None: any size)."""
+    dims = ["n", *(("h", "w")[i] if w is None else str(w) for i, w in enumerate(width))]
+    return f"({dims[0]},)" if len(dims) == 1 else f"({', '.join(dims)})"
+
+
+def _blocks(dataset: h5py.Dataset) -> Iterator[np.ndarray]:
+    """``dataset`` in row blocks of whole chunks, about :data:`_SCAN_ROWS` rows each."""
+    chunk = int(dataset.chunks[0]) if dataset.chunks else 1
+    step = max(chunk, _SCAN_ROWS // chunk * chunk)
+    for a in range(0, int(dataset.shape[0]), step):
+        yield dataset[a : a + step]
+
+
+class _FileChecks:
+    """The reader's checks of one file; each failure is one :class:`SequenceFormatError` line
+    ``<file>: <what is wrong>`` naming the attribute, group or dataset."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, what: str) -> NoReturn:
+        """Reject the file."""
+        raise SequenceFormatError(f"{self.path}: {what}")
+
+    # -- attributes ----------------------------------------------------------------------------
+    def attr(self, obj: h5py.HLObject, key: str) -> tuple[str, object]:
+        """The attribute's name for messages and its value; fails when it is missing."""
+        name = f"attribute '{key}'" if obj.name == "/" else f"{_label(obj)} attribute '{key}'"
+        if key not in obj.attrs:
+            self.fail(f"{name} is missing")
+        return name, obj.attrs[key]
+
+    def int_attr(self, obj: h5py.HLObject, key: str, low: int, high: int, why: str = "") -> int:
+        """An integer attribute in ``[low, high]`` (``why``: a note for the message)."""
+        name, value = self.attr(obj, key)
+        if not _is_int(value) or not low <= int(value) <= high:
+            self.fail(f"{name} is {_show(value)}; expected an integer from {low} to {high}{why}")
+        return int(value)
+
+    def text_attr(self, obj: h5py.HLObject, key: str) -> str:
+        """A string attribute."""
+        name, value = self.attr(obj, key)
+        if not isinstance(value, str):
+            self.fail(f"{name} is {_show(value)}; expected a string")
+        return value
+
+    def json_attr(self, obj: h5py.HLObject, key: str) -> dict:
+        """A string attribute holding a JSON object."""
+        text = self.text_attr(obj, key)
+        try:
+            value = json.loads(text)
+        except ValueError as exc:
+            self.fail(f"attribute '{key}' is not valid JSON: {exc}")
+        if not isinstance(value, dict):
+            self.fail(f"attribute '{key}' is JSON but not an object")
+        return value
+
+    def transform_attr(self, obj: h5py.HLObject, key: str) -> np.ndarray:
+        """A finite 4x4 matrix attribute."""
+        name, value = self.attr(obj, key)
+        matrix = np.asarray(value)
+        if matrix.shape != (4, 4) or matrix.dtype.kind not in _INTEGERS + _FLOATS:
+            self.fail(f"{name} is {_show(value)}; expected a 4x4 matrix")
+        if not np.all(np.isfinite(matrix)):
+            self.fail(f"{name} contains NaN or infinite values")
+        return matrix.astype(np.float64)
+
+    # -- datasets ------------------------------------------------------------------------------
+    def group(self, f: h5py.File, key: str) -> h5py.Group | None:
+        """The group ``key`` (None when absent)."""
+        obj = f.get(key)
+        if obj is not None and not isinstance(obj, h5py.Group):
+            self.fail(f"'{key}' is not a group")
+        return obj
+
+    def dataset(
+        self,
+        group: h5py.Group,
+        key: str,
+        dtype: str | np.dtype = _INTEGERS,
+        width: tuple[int | None, ...] = (),
+    ) -> h5py.Dataset:
+        """``group[key]``, checked to be a dataset of ``dtype`` (exact, or a string of dtype
+        kinds) with shape ``(n, *width)`` (None in ``width``: any size)."""
+        name = f"{_label(group)}/{key}"
+        ds = group.get(key)
+        if not isinstance(ds, h5py.Dataset):
+            self.fail(f"{name} is missing")
+        ok = ds.dtype == dtype if isinstance(dtype, np.dtype) else ds.dtype.kind in dtype
+        if not ok:
+            expected = dtype if isinstance(dtype, np.dtype) else _KIND_TEXT[dtype]
+            self.fail(f"{name} has dtype {ds.dtype}; expected {expected}")
+        shape = ds.shape
+        if len(shape) != 1 + len(width) or any(
+            w is not None and s != w for s, w in zip(shape[1:], width, strict=True)
+        ):
+            self.fail(f"{name} has shape {shape}; expected {_shape_text(width)}")
+        return ds
+
+    def rows(self, ds: h5py.Dataset, n: int, reference: str) -> None:
+        """``ds`` has ``n`` rows (``reference`` says where ``n`` comes from)."""
+        if ds.shape[0] != n:
+            self.fail(f"{_label(ds)} has {ds.shape[0]} rows but {reference}")
+
+    def float_column(
+        self, group: h5py.Group, key: str, n: int, reference: str, width: tuple[int, ...] = ()
+    ) -> h5py.Dataset:
+        """A float column of ``n`` rows holding no NaN or infinity (read in blocks)."""
+        ds = self.dataset(group, key, _FLOATS, width)
+        self.rows(ds, n, reference)
+        label = f"{self.path}: {_label(ds)}"
+        for block in _blocks(ds):
+            _check_finite(label, block)
+        return ds
+
+    def offsets(self, name: str, values: np.ndarray) -> None:
+        """Row offsets (non-empty): they start at 0 and never decrease."""
+        if values[0] != 0:
+            self.fail(f"{name} starts at {values[0]}, not 0")
+        drops = np.flatnonzero(np.diff(values) < 0)
+        if drops.size:
+            self.fail(f"{name} decreases at entry {drops[0] + 1}")
+
+    # -- times ---------------------------------------------------------------------------------
+    def unsorted(self, stream: str, name: str) -> NoReturn:
+        """Reject a time column that goes back in time."""
+        self.fail(f"{stream} timestamps are not sorted ({name})")
+
+    def sorted_times(self, stream: str, ds: h5py.Dataset) -> SortedTimes:
+        """A sorted time column searched without holding it (read once in blocks)."""
+        try:
+            return SortedTimes(ds)
+        except UnsortedTimesError:
+            self.unsorted(stream, _label(ds))
+
+    def sorted_array(self, stream: str, ds: h5py.Dataset) -> np.ndarray:
+        """A small sorted time column, loaded."""
+        t_us = ds[()]
+        if np.any(np.diff(t_us) < 0):
+            self.unsorted(stream, _label(ds))
+        return t_us
+
+    # -- events (per window) -------------------------------------------------------------------
+    def event_column(self, key: str, values: np.ndarray, size: int) -> None:
+        """Event ``x`` / ``y`` inside ``[0, size)``, or polarity ``p`` +1 / -1."""
+        if values.size == 0:
+            return
+        if key == "p":
+            if not np.all((values == 1) | (values == -1)):
+                bad = values[(values != 1) & (values != -1)][0]
+                self.fail(f"events/p holds {bad}; polarity must be +1 or -1")
+            return
+        lo, hi = int(values.min()), int(values.max())
+        if lo < 0 or hi >= size:
+            self.fail(
+                f"events/{key} holds {hi if hi >= size else lo}, outside the sensor [0, {size})"
+            )
+
+
 class SequenceReader:
     """Read a sequence file; small streams are loaded, events, radar detections, IMU samples and
     gray frames are streamed by time window through :class:`BlockColumn` (each compressed chunk
@@ -344,6 +547,7 @@ class SequenceReader:
             raise SequenceFormatError(
                 f"{self.path} is not a readable HDF5 sequence (truncated or another format): {exc}"
             ) from None
+        self._checks = _FileChecks(self.path)
         try:
             self._open()
         except SequenceFormatError:
@@ -354,44 +558,128 @@ class SequenceReader:
             raise SequenceFormatError(f"{self.path} is damaged or incomplete: {exc}") from None
 
     def _open(self) -> None:
-        f = self._file
+        f, c = self._file, self._checks
         if f.attrs.get("format") != FORMAT_NAME:
             raise SequenceFormatError(f"{self.path} is HDF5 but not a fusion_slam sequence")
+        version = c.attr(f, "format_version")[1]
+        if not _is_int(version) or version != FORMAT_VERSION:
+            c.fail(f"format_version is {_show(version)}; this reader reads {FORMAT_VERSION}")
         for group in ("events", "radar", "imu"):
-            if group not in f:
+            if c.group(f, group) is None:
                 raise SequenceFormatError(f"{self.path} has no '{group}' group")
-        self.meta = SequenceMeta(
-            name=str(f.attrs.get("name", self.path.stem)),
-            source=str(f.attrs.get("source", "unknown")),
-            sensor_width=int(f.attrs.get("sensor_width", 0)),
-            sensor_height=int(f.attrs.get("sensor_height", 0)),
-            radar_to_body=np.asarray(f.attrs["radar_to_body"]),
-            camera_to_body=np.asarray(f.attrs["camera_to_body"]),
-            extra=json.loads(f.attrs.get("extra", "{}")),
+        self._open_events(f["events"])
+        self.meta = self._read_meta(f)
+        self._open_radar(f["radar"])
+        self._open_imu(f["imu"])
+        self._open_ground_truth(c.group(f, "ground_truth"))
+        self._open_frames(c.group(f, "frames"))
+
+    def _read_meta(self, f: h5py.File) -> SequenceMeta:
+        """The root attributes, as :class:`SequenceWriter` writes them."""
+        c = self._checks
+        size_range = _sensor_size_range(self.n_events)
+        return SequenceMeta(
+            name=c.text_attr(f, "name"),
+            source=c.text_attr(f, "source"),
+            sensor_width=c.int_attr(f, "sensor_width", *size_range),
+            sensor_height=c.int_attr(f, "sensor_height", *size_range),
+            radar_to_body=c.transform_attr(f, "radar_to_body"),
+            camera_to_body=c.transform_attr(f, "camera_to_body"),
+            extra=c.json_attr(f, "extra"),
         )
-        ev = f["events"]
-        self._ev = {n: BlockColumn(ev[n]) for n in EVENT_DTYPE.names}
-        self.n_events = int(self._ev["t_us"].shape[0])
-        self._ev_index = ev["index"][()] if "index" in ev else np.zeros(0, np.int64)
-        self._ev_t0 = int(ev.attrs.get("t0_us", 0))
-        self._ev_period = int(ev.attrs.get("index_period_us", INDEX_PERIOD_US))
-        rd = f["radar"]
-        self.radar_frame_t_us = rd["frame_t_us"][()]
-        self.radar_frame_offsets = rd["frame_offsets"][()]
-        self._det = {n: BlockColumn(rd[n]) for n in _DET_FIELDS}
-        if self.radar_frame_offsets.shape[0] != self.radar_frame_t_us.shape[0] + 1 or (
-            self.radar_frame_offsets[-1] != self._det["x_m"].shape[0]
-        ):
-            raise SequenceFormatError(f"{self.path}: radar frame index does not match detections")
-        _check_sorted("radar frame", self.radar_frame_t_us, None)
-        imu = f["imu"]
-        self._imu_t = _sorted_times("imu", imu["t_us"])  # one time per chunk held, not the column
-        self._gyro = BlockColumn(imu["gyro_rad_s"])
-        self._accel = BlockColumn(imu["accel_m_s2"]) if "accel_m_s2" in imu else None
-        self.has_ground_truth = "ground_truth" in f and f["ground_truth/t_us"].shape[0] > 0
-        self.has_frames = "frames" in f and f["frames/t_us"].shape[0] > 0
-        self.frame_t_us = f["frames/t_us"][()] if self.has_frames else np.zeros(0, np.int64)
-        self._images = BlockColumn(f["frames/images"]) if self.has_frames else None
+
+    def _open_events(self, ev: h5py.Group) -> None:
+        """Event columns (not read: they are checked per window) and the time index."""
+        c = self._checks
+        t = c.dataset(ev, "t_us")
+        self.n_events = n = int(t.shape[0])
+        for key in ("x", "y", "p"):
+            c.rows(c.dataset(ev, key), n, f"events/t_us has {n}")
+        self._ev = {key: BlockColumn(ev[key]) for key in EVENT_DTYPE.names}
+        self._ev_index = c.dataset(ev, "index")[()]
+        int64 = np.iinfo(np.int64)
+        self._ev_t0 = c.int_attr(ev, "t0_us", int(int64.min), int(int64.max))
+        self._ev_period = c.int_attr(ev, "index_period_us", 1, int(int64.max))
+        self._check_event_index(int(t[0]) if n else 0, int(t[-1]) if n else 0)
+
+    def _check_event_index(self, first_us: int, last_us: int) -> None:
+        """The index has one entry per period from the first event to the last; the entries
+        start at 0, never decrease and point at events (which entry is read is checked per
+        window, :meth:`_event_times`)."""
+        c, index, n = self._checks, self._ev_index, self.n_events
+        if n == 0:
+            if index.size:
+                c.fail(f"events/index has {index.size} entries but events/t_us is empty")
+            return
+        if first_us != self._ev_t0:
+            c.fail(
+                f"events attribute 't0_us' is {self._ev_t0} but the first event is at {first_us}"
+            )
+        expected = (last_us - self._ev_t0) // self._ev_period + 1
+        if index.size != expected:
+            c.fail(
+                f"events/index has {index.size} entries; expected {expected} (one per "
+                f"{self._ev_period} us from the first event to the last)"
+            )
+        c.offsets("events/index", index)
+        if index[-1] >= n:
+            c.fail(f"events/index ends at {index[-1]} but events/t_us has {n} rows")
+
+    def _open_radar(self, rd: h5py.Group) -> None:
+        """Frame times and offsets (loaded) and the detection columns (checked in blocks)."""
+        c = self._checks
+        frame_t = c.dataset(rd, "frame_t_us")
+        offsets = c.dataset(rd, "frame_offsets")[()]
+        if offsets.shape[0] != frame_t.shape[0] + 1:
+            c.fail(
+                f"radar/frame_offsets has {offsets.shape[0]} entries but radar/frame_t_us has "
+                f"{frame_t.shape[0]} frames (expected frames + 1)"
+            )
+        c.offsets("radar/frame_offsets", offsets)
+        n_det = int(offsets[-1])
+        reference = f"radar/frame_offsets ends at {n_det}"
+        self._det = {
+            key: BlockColumn(c.float_column(rd, key, n_det, reference)) for key in _DET_FIELDS
+        }
+        self.radar_frame_t_us = c.sorted_array("radar frame", frame_t)
+        self.radar_frame_offsets = offsets
+
+    def _open_imu(self, imu: h5py.Group) -> None:
+        """IMU times (searched through one time per chunk) and the gyro / accel rows."""
+        c = self._checks
+        t = c.dataset(imu, "t_us")
+        n, reference = int(t.shape[0]), f"imu/t_us has {t.shape[0]}"
+        self._gyro = BlockColumn(c.float_column(imu, "gyro_rad_s", n, reference, (3,)))
+        self._accel = None
+        if "accel_m_s2" in imu:
+            self._accel = BlockColumn(c.float_column(imu, "accel_m_s2", n, reference, (3,)))
+        self._imu_t = c.sorted_times("imu", t)  # one time per chunk held, not the column
+
+    def _open_ground_truth(self, gt: h5py.Group | None) -> None:
+        """Optional ground truth: sorted times, finite columns of the same length."""
+        self.has_ground_truth = False
+        if gt is None:
+            return
+        c = self._checks
+        t = c.dataset(gt, "t_us")
+        n, reference = int(t.shape[0]), f"ground_truth/t_us has {t.shape[0]}"
+        for key in _GT_FIELDS:
+            c.float_column(gt, key, n, reference)
+        c.sorted_times("ground truth", t)
+        self.has_ground_truth = n > 0
+
+    def _open_frames(self, fr: h5py.Group | None) -> None:
+        """Optional gray frames: sorted times (loaded) and (n, h, w) uint8 images."""
+        self.has_frames, self.frame_t_us, self._images = False, np.zeros(0, np.int64), None
+        if fr is None:
+            return
+        c = self._checks
+        t = c.dataset(fr, "t_us")
+        images = c.dataset(fr, "images", np.dtype(np.uint8), (None, None))
+        c.rows(images, t.shape[0], f"frames/t_us has {t.shape[0]}")
+        self.frame_t_us = c.sorted_array("frame", t)
+        self.has_frames = self.frame_t_us.size > 0
+        self._images = BlockColumn(images) if self.has_frames else None
 
     # -- whole streams -------------------------------------------------------------------------
     def time_range_us(self) -> tuple[int, int]:
@@ -449,25 +737,53 @@ class SequenceReader:
             yield self.radar_frame(i)
 
     def read_events(self, t_start_us: int, t_end_us: int) -> np.ndarray:
-        """Events with ``t_start_us <= t_us < t_end_us`` (reads only the indexed range)."""
+        """Events with ``t_start_us <= t_us < t_end_us`` (reads only the indexed range, checked:
+        sorted, inside the sensor, polarity +-1, the index entries used)."""
         if self.n_events == 0 or t_end_us <= t_start_us:
             return np.zeros(0, dtype=EVENT_DTYPE)
-        idx = self._ev_index
-        k0 = int((t_start_us - self._ev_t0) // self._ev_period)
-        k1 = int(-(-(t_end_us - self._ev_t0) // self._ev_period))
-        a = 0 if k0 <= 0 or idx.size == 0 else int(idx[min(k0, idx.size - 1)])
-        b = self.n_events if k1 >= idx.size else int(idx[max(k1, 0)])
-        if b <= a:
-            return np.zeros(0, dtype=EVENT_DTYPE)
-        t = self._ev["t_us"][a:b]
+        first, t = self._event_times(t_start_us, t_end_us)
         lo = int(np.searchsorted(t, t_start_us, side="left"))
         hi = int(np.searchsorted(t, t_end_us, side="left"))
         out = np.zeros(hi - lo, dtype=EVENT_DTYPE)
         out["t_us"] = t[lo:hi]
-        for n in ("x", "y", "p"):
-            out[n] = self._ev[n][a + lo : a + hi]
-        _check_sorted("event", out["t_us"], None)
+        sizes = {"x": self.meta.sensor_width, "y": self.meta.sensor_height, "p": 0}
+        for n, size in sizes.items():
+            values = self._ev[n][first + lo : first + hi]
+            self._checks.event_column(n, values, size)  # before the cast to EVENT_DTYPE
+            out[n] = values
         return out
+
+    def _event_times(self, t_start_us: int, t_end_us: int) -> tuple[int, np.ndarray]:
+        """``(first, t)``: event times from row ``first``, covering the index's range for the
+        window plus one row each side, so consecutive windows overlap and every pair of
+        neighbouring events is checked for order once a stream has been read; the rows either
+        side also prove the index entries used point at the first event of their period."""
+        idx, n = self._ev_index, self.n_events
+        k0 = int((t_start_us - self._ev_t0) // self._ev_period)
+        k1 = int(-(-(t_end_us - self._ev_t0) // self._ev_period))
+        entries = []  # (k, row) of the index entries bounding the window
+        a, b = 0, n
+        if k0 > 0:
+            k = min(k0, idx.size - 1)
+            a = int(idx[k])
+            entries.append((k, a))
+        if k1 < idx.size:
+            k = max(k1, 0)
+            b = int(idx[k])
+            entries.append((k, b))
+        first = max(a - 1, 0)
+        t = self._ev["t_us"][first : min(b + 1, n)]
+        if np.any(np.diff(t) < 0):
+            self._checks.unsorted("event", "events/t_us")
+        for k, row in entries:
+            boundary = self._ev_t0 + k * self._ev_period
+            if (row > 0 and t[row - 1 - first] >= boundary) or (
+                row < n and t[row - first] < boundary
+            ):
+                self._checks.fail(
+                    f"events/index[{k}] is {row}, not the first event at or after {boundary} us"
+                )
+        return first, t
 
     def iter_chunks(
         self, period_us: int, t_start_us: int | None = None, t_end_us: int | None = None
@@ -478,7 +794,10 @@ class SequenceReader:
         first, last = self.time_range_us()
         t = first if t_start_us is None else t_start_us
         stop = last + 1 if t_end_us is None else t_end_us
-        gt = _GroundTruthStream(self._file["ground_truth"]) if self.has_ground_truth else None
+        gt = None
+        if self.has_ground_truth:
+            group = self._file["ground_truth"]
+            gt = _GroundTruthStream(group, self._checks.sorted_times("ground truth", group["t_us"]))
         while t < stop:
             t_next = min(t + period_us, stop)
             yield self._chunk(t, t_next, gt)
