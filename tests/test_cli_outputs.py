@@ -24,7 +24,8 @@ def test_run_keeps_earlier_results_unless_overwrite(short_seq1, tmp_path, capsys
     assert "metrics.json" in earlier and "run_info.json" in earlier
     capsys.readouterr()
     msg = one_error_line(capsys, _run(short_seq1, out, "--modality", "radar"))
-    assert "holds earlier results" in msg and "--overwrite" in msg
+    assert "is not empty (config.yaml, graph.g2o, ground_truth.tum, ...)" in msg
+    assert "--overwrite" in msg
     assert _files(out) == earlier
     # a re-run that fails, even with --overwrite, leaves the earlier results as they were
     msg = one_error_line(capsys, _run(short_seq1, out, "--overwrite", "--config", "/nope.yaml"))
@@ -83,7 +84,7 @@ def test_simulate_and_convert_refuse_an_existing_output(tmp_path, capsys):
         capsys, ["convert", str(trajectory), "--out", str(tmp_path / "x.txt")]
     )
     argv = ["convert", str(trajectory), "--out", str(tmp_path / "e.h5"), "--sensor-size", "70000x2"]
-    assert "1..65535" in one_error_line(capsys, argv)
+    assert "1..65536" in one_error_line(capsys, argv)
     assert out.read_bytes() == b"earlier"
 
 
@@ -136,10 +137,13 @@ def test_demo_refuses_a_folder_with_results(tmp_path, capsys):
     out = tmp_path / "demo"
     out.mkdir()
     (out / "demo_table.md").write_text("earlier")
-    assert "holds earlier results" in one_error_line(capsys, ["demo", "--out", str(out)])
+    assert "is not empty (demo_table.md)" in one_error_line(capsys, ["demo", "--out", str(out)])
     assert "duration must be > 0" in one_error_line(
         capsys, ["demo", "--out", str(tmp_path / "d2"), "--duration", "-1"]
     )
+    argv = ["demo", "--out", str(tmp_path / "d3"), "--seed", "-4"]
+    assert "seed must be a non-negative integer" in one_error_line(capsys, argv)
+    assert not (tmp_path / "d3").exists()
     assert (out / "demo_table.md").read_text() == "earlier"
 
 

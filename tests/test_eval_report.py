@@ -162,6 +162,19 @@ def test_missing_file_is_named(tmp_path, name):
     assert (run / "metrics.json").read_text() == earlier  # not replaced by thinner metrics
 
 
+def test_folder_from_before_the_run_info_keys(tmp_path):
+    """A run folder written before run_info.json recorded its outputs: the earlier metrics.json
+    says whether it had ground truth."""
+    run = make_run(tmp_path / "run")
+    info = json.loads((run / "run_info.json").read_text())
+    del info["ground_truth_poses"], info["has_world_segments"]
+    (run / "run_info.json").write_text(json.dumps(info))
+    evaluate_run(run)
+    (run / "ground_truth.tum").unlink()
+    with pytest.raises(EvaluationError, match="ground_truth.tum is missing"):
+        evaluate_run(run)
+
+
 def test_cut_ground_truth_is_an_error(tmp_path):
     run = make_run(tmp_path / "run")
     lines = (run / "ground_truth.tum").read_text().splitlines(keepends=True)

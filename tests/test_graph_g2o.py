@@ -161,3 +161,13 @@ def test_infinite_edge_is_named(tmp_path):
     path.write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 inf 0 0 1 0 0 1 0 1\n")
     with pytest.raises(G2oError, match="edge dx contains NaN or infinite values"):
         read_g2o(path).validate()
+
+
+def test_self_loop_is_rejected(tmp_path):
+    path = tmp_path / "g.g2o"
+    path.write_text(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n"
+        "EDGE_SE2 1 1 0.5 0 0 1 0 0 1 0 1\n"
+    )
+    with pytest.raises(G2oError, match="edge 1-1 is a self-loop"):
+        read_g2o(path).validate()

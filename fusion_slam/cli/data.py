@@ -51,8 +51,8 @@ def _parse_size(text: str | None) -> tuple[int, int] | None:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise ConversionError(f"--sensor-size must look like 240x180, got {text!r}") from None
-    if not (0 < width <= 65535 and 0 < height <= 65535):
-        raise ConversionError(f"--sensor-size must be 1..65535 x 1..65535 pixels, got {text!r}")
+    if not (0 < width <= 65536 and 0 < height <= 65536):  # event x / y are uint16
+        raise ConversionError(f"--sensor-size must be 1..65536 x 1..65536 pixels, got {text!r}")
     return width, height
 
 

@@ -218,10 +218,21 @@ def write_metrics(path: str | Path, metrics: dict) -> Path:
     return path
 
 
-def _check_written(info: dict, path: Path, key: str) -> None:
-    """A file the run says it wrote (``run_info[key]`` truthy) must still be there."""
-    if info.get(key) and not path.exists():
+def _check_written(info: dict, path: Path, key: str, earlier: dict) -> None:
+    """A file the run says it wrote (``run_info[key]`` truthy; for a folder from before that key,
+    the earlier ``metrics.json`` says it had ground truth) must still be there."""
+    wrote = info.get(key) if key in info else earlier.get("has_ground_truth")
+    if wrote and not path.exists():
         raise EvaluationError(f"{path} is missing (the run wrote it): cannot evaluate")
+
+
+def _earlier_metrics(path: Path) -> dict:
+    """The metrics.json a folder holds ({} if none or unreadable: it is about to be replaced)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
 
 
 def evaluate_run(run_dir: str | Path, write: bool = True, **metric_options) -> dict:
@@ -243,8 +254,9 @@ def evaluate_run(run_dir: str | Path, write: bool = True, **metric_options) -> d
     estimate = read_trajectory(run_dir / "trajectory.tum")
     odometry = read_trajectory(run_dir / "trajectory_odometry.tum")
     closures = read_closures(run_dir / "loop_closures.csv")
+    earlier = _earlier_metrics(run_dir / "metrics.json")
     gt_path = run_dir / "ground_truth.tum"
-    _check_written(info, gt_path, "ground_truth_poses")
+    _check_written(info, gt_path, "ground_truth_poses", earlier)
     ground_truth = read_trajectory(gt_path) if gt_path.exists() else None
     n_written = info.get("ground_truth_poses")
     if ground_truth is not None and isinstance(n_written, int) and ground_truth.size != n_written:
@@ -254,7 +266,7 @@ def evaluate_run(run_dir: str | Path, write: bool = True, **metric_options) -> d
     ply = run_dir / "obstacles.ply"
     map_xy = read_point_cloud_xy(ply)  # every run writes one (it may hold no points)
     seg_path = run_dir / "world_segments.json"
-    _check_written(info, seg_path, "has_world_segments")
+    _check_written(info, seg_path, "has_world_segments", {})
     segments = read_world_segments(seg_path) if seg_path.exists() else None
     if ground_truth is None or ground_truth.size == 0:
         log.warning("%s has no ground truth: only closure counts and timing are reported", run_dir)

@@ -34,10 +34,12 @@ def check_new_output(path: str | Path, overwrite: bool = False, folder: bool = F
     if folder:
         if path.exists() and not path.is_dir():
             raise OutputError(f"results folder {path} is a file")
-        if path.is_dir() and any(path.iterdir()) and not overwrite:
+        held = sorted(p.name for p in path.iterdir()) if path.is_dir() else []
+        if held and not overwrite:
+            listed = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
             raise OutputError(
-                f"results folder {path} holds earlier results; choose another folder or pass "
-                "--overwrite (which replaces the folder)"
+                f"results folder {path} is not empty ({listed}); choose another folder or pass "
+                "--overwrite (which replaces the whole folder)"
             )
     else:
         if path.is_dir():

@@ -63,6 +63,9 @@ class PoseGraph2D:
         unknown = [int(v) for v in np.concatenate([e["i"], e["j"]]) if int(v) not in index]
         if unknown:
             raise G2oError(f"edge references unknown vertex {unknown[0]}")
+        loops = np.flatnonzero(e["i"] == e["j"])
+        if loops.size:
+            raise G2oError(f"edge {int(e['i'][loops[0]])}-{int(e['i'][loops[0]])} is a self-loop")
         if e.size:
             eig = np.linalg.eigvalsh(0.5 * (e["info"] + np.transpose(e["info"], (0, 2, 1))))
             bad = np.nonzero(eig.min(axis=1) <= 0)[0]
