@@ -144,6 +144,9 @@ def read_point_cloud_xy(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise EvaluationError(f"missing point cloud: {path}")
+    header = _ply_header(path)
+    if header is None:  # checked here: Open3D would print its own warnings first
+        raise EvaluationError(f"cannot read point cloud {path}: not a PLY file or damaged")
     import open3d as o3d
 
     try:
@@ -151,21 +154,22 @@ def read_point_cloud_xy(path: str | Path) -> np.ndarray:
     except (RuntimeError, OSError) as exc:
         raise EvaluationError(f"cannot read point cloud {path}: {exc}") from None
     pts = np.asarray(cloud.points, dtype=np.float64)
-    if pts.shape[0] == 0 and not _ply_declares_no_vertices(path):
+    declares_none = "element vertex 0" in header or "element vertex" not in header
+    if pts.shape[0] == 0 and not declares_none:
         raise EvaluationError(f"cannot read point cloud {path}: not a PLY file or damaged")
     return pts.reshape(-1, 3)[:, :2].copy()
 
 
-def _ply_declares_no_vertices(path: Path) -> bool:
+def _ply_header(path: Path) -> str | None:
+    """The PLY header text (up to ``end_header``), or None if the file does not start like one."""
     try:
         with open(path, "rb") as fh:
             head = fh.read(4096)
     except OSError:
-        return False
-    if not head.startswith(b"ply"):
-        return False
-    text = head.split(b"end_header")[0].decode("ascii", "replace")
-    return "element vertex 0" in text or "element vertex" not in text
+        return None
+    if not head.startswith(b"ply") or b"end_header" not in head:
+        return None
+    return head.split(b"end_header")[0].decode("ascii", "replace")
 
 
 def read_json(path: str | Path) -> dict | list:
