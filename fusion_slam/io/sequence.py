@@ -657,7 +657,7 @@ class SequenceReader:
 
     def _open_ground_truth(self, gt: h5py.Group | None) -> None:
         """Optional ground truth: sorted times, finite columns of the same length."""
-        self.has_ground_truth = False
+        self.has_ground_truth, self._gt_t = False, None
         if gt is None:
             return
         c = self._checks
@@ -665,7 +665,7 @@ class SequenceReader:
         n, reference = int(t.shape[0]), f"ground_truth/t_us has {t.shape[0]}"
         for key in _GT_FIELDS:
             c.float_column(gt, key, n, reference)
-        c.sorted_times("ground truth", t)
+        self._gt_t = c.sorted_times("ground truth", t)  # kept: the chunks search it
         self.has_ground_truth = n > 0
 
     def _open_frames(self, fr: h5py.Group | None) -> None:
@@ -796,8 +796,7 @@ class SequenceReader:
         stop = last + 1 if t_end_us is None else t_end_us
         gt = None
         if self.has_ground_truth:
-            group = self._file["ground_truth"]
-            gt = _GroundTruthStream(group, self._checks.sorted_times("ground truth", group["t_us"]))
+            gt = _GroundTruthStream(self._file["ground_truth"], self._gt_t)
         while t < stop:
             t_next = min(t + period_us, stop)
             yield self._chunk(t, t_next, gt)
