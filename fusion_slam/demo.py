@@ -39,13 +39,13 @@ def run_demo(
 
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise SimConfigError(f"the demo's duration must be > 0 seconds, got {duration_s}")
-    preset_config("seq1", seed=seed, duration_s=duration_s)  # a bad seed fails before any output
+    sim_config = preset_config("seq1", seed=seed, duration_s=duration_s)  # before any output
     out = check_new_output(out, overwrite, folder=True)
     out.mkdir(parents=True, exist_ok=True)
     seq_path = out / f"seq1_seed{seed}_{duration_s:g}s.h5"
     if not seq_path.exists():
         echo(f"simulating {duration_s:g} s of seq1 (seed {seed}) -> {seq_path}")
-        simulate_sequence(preset_config("seq1", seed=seed, duration_s=duration_s), seq_path)
+        simulate_sequence(sim_config, seq_path)
     with SequenceReader(seq_path) as reader:
         s = reader.summary()
         echo(

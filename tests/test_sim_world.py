@@ -115,6 +115,7 @@ def test_trajectory_tum_file(tmp_path):
         (dict(name="seq7"), "preset"),
         (dict(name="seq1", duration_s=-1.0), "duration_s"),
         (dict(name="seq1", duration_s=0.0), "duration_s"),
+        (dict(name="seq1", duration_s=float("inf")), "duration_s must be > 0 and finite"),
         (dict(name="seq1", trajectory_file="/nonexistent/traj.csv"), "trajectory file"),
         (dict(name="seq1", seed=-3), "seed"),
     ],

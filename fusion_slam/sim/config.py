@@ -555,8 +555,8 @@ class SimConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.seed, int) or self.seed < 0:
             raise SimConfigError(f"sim.seed must be a non-negative integer, got {self.seed}")
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise SimConfigError(f"sim.duration_s must be > 0, got {self.duration_s}")
+        if self.duration_s is not None and not 0 < self.duration_s < float("inf"):
+            raise SimConfigError(f"sim.duration_s must be > 0 and finite, got {self.duration_s}")
         _positive("sim", chunk_s=self.chunk_s, ground_truth_rate_hz=self.ground_truth_rate_hz)
         if self.trajectory_file is not None and self.trajectory.route != "file":
             raise SimConfigError("sim.trajectory_file needs trajectory.route = 'file'")
