@@ -10,11 +10,11 @@
 - ``config.yaml`` (the full config used) and ``run_info.json`` (timing, ``complete`` flag);
 - ``metrics.json`` when ground truth exists, and PNG plots.
 
-The run is written into a temporary folder beside ``out_dir`` and renamed into place at the end
-(an ``out_dir`` with earlier results is an error unless ``overwrite=True``). The three logs that grow with the
-flight time (dense odometry, closure verdicts, re-use rows) are streamed to their temporary files
-as the run goes (``fusion_slam.io.run_log``), so that the run's memory does not grow with them.
-A run interrupted by Ctrl-C still writes what it has, with ``complete: false`` in
+The run is written into a temporary folder beside ``out_dir`` and renamed into place at the end (an
+``out_dir`` with earlier results is an error unless ``overwrite=True``). The three logs that grow
+with the flight time (dense odometry, closure verdicts, re-use rows) are streamed to their
+temporary files as the run goes (``fusion_slam.io.run_log``), so that the run's memory does not
+grow with them. A run interrupted by Ctrl-C still writes what it has, with ``complete: false`` in
 ``run_info.json``.
 """
 

@@ -7,16 +7,17 @@ proposed, best first. The unit-normalised codes are kept in a preallocated matri
 when full, so each new code costs one matrix-vector product with the past codes.
 
 **Sequence matching** (ours, off by default: ``sequence_length=1`` is the paper's single-code
-matching). In aliased places (aisles built from a few rack designs) one code matches many places;
-a run of codes matches far fewer. With ``sequence_length = L > 1`` the score of past code ``j``
-for the new query ``i`` is the mean similarity along a line through the similarity matrix, as in
+matching). In aliased places (aisles built from a few rack designs) one code matches many places; a
+run of codes matches far fewer. With ``sequence_length = L > 1`` the score of past code ``j`` for
+the new query ``i`` is the mean similarity along a line through the similarity matrix, as in
 SeqSLAM (Milford and Wyeth 2012): ``mean_l s(i - l, j - round(l v))`` for ``l = 0 .. L-1``,
 maximised over the slopes ``v`` in ``sequence_slopes`` (relative speeds of the two passes).
 ``i - l`` counts the queries given to :meth:`LoopProposer.add`, ``j - round(l v)`` the stored
 codes; terms that fall before the first stored code, or on a code stored after query ``i - l``,
-are left out of the mean, and a candidate needs at least ``ceil(L / 2)`` terms. ``theta`` then thresholds that mean. The proposer keeps the
-similarity rows of the last ``L - 1`` queries (``L - 1`` floats per stored code), so the cost per
-new code stays one matrix-vector product plus ``L * len(sequence_slopes)`` vector additions.
+are left out of the mean, and a candidate needs at least ``ceil(L / 2)`` terms. ``theta`` then
+thresholds that mean. The proposer keeps the similarity rows of the last ``L - 1`` queries
+(``L - 1`` floats per stored code), so the cost per new code stays one matrix-vector product plus
+``L * len(sequence_slopes)`` vector additions.
 """
 
 from __future__ import annotations

@@ -18,7 +18,8 @@ from fusion_slam import FusionSlamError
 
 
 class OutputError(FusionSlamError):
-    """An output path cannot be written: it exists already, or it or its folder is the wrong kind."""
+    """An output path cannot be written: it exists already, or it or a folder on its way is the
+    wrong kind."""
 
 
 def check_new_output(path: str | Path, overwrite: bool = False, folder: bool = False) -> Path:
