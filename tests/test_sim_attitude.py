@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 from fusion_slam.sim import build_scene, preset_config
 from fusion_slam.sim.config import ImuConfig, TrajectoryConfig
 from fusion_slam.sim.imu import GRAVITY_M_S2, ImuSensor
-from fusion_slam.sim.trajectory import Trajectory, euler_to_matrix, with_attitude
+from fusion_slam.sim.trajectory import Trajectory, euler_to_matrix, with_attitude, with_rest
 
 STILL_AIR = dict(gust_tilt_deg=0.0, trim_tilt_deg=0.0)
 
@@ -185,3 +185,27 @@ def test_gyro_warm_up_drift():
     assert np.all(np.abs(imu.warmup_drift) > 0)
     assert np.all(np.diff(np.abs(gyro), axis=0) > 0)  # it keeps moving the same way
     np.testing.assert_allclose(imu.initial_gyro_bias, expected[0])
+
+
+def test_rest_start_is_still_then_flies_the_same_path():
+    """``with_rest``: ``rest_s`` of no motion at the first pose (a drone on its landing gear),
+    then the flight unchanged, delayed by ``rest_s``."""
+    flight = with_attitude(
+        _circle(3.0, 1.0), TrajectoryConfig(**STILL_AIR), np.random.default_rng(0)
+    )
+    rested = with_rest(flight, 2.0)
+    still = rested.evaluate(np.arange(0.0, 1.9, 0.05))
+    for name in ("vx", "vy", "vz"):
+        np.testing.assert_allclose(getattr(still, name), 0.0, atol=1e-6)  # spline ringing
+    np.testing.assert_allclose(still.yaw, flight.evaluate(0.0).yaw[0], atol=1e-12)
+    later = np.arange(3.0, 25.0, 0.5)
+    np.testing.assert_allclose(rested.evaluate(later + 2.0).x, flight.evaluate(later).x, atol=1e-9)
+    assert rested.duration_s == pytest.approx(flight.duration_s + 2.0)
+    assert with_rest(flight, 0.0) is flight
+
+
+def test_mems_worlds_start_at_rest_and_the_presets_do_not():
+    from fusion_slam.sim.config import REALISM_REST_S, world_config
+
+    assert world_config("office", "loop", seed=0).trajectory.rest_s == REALISM_REST_S > 0
+    assert preset_config("seq1").trajectory.rest_s == 0.0

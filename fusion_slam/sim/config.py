@@ -241,6 +241,9 @@ class TrajectoryConfig:
     gust_correlation_s: float = 0.5
     trim_tilt_deg: float = 0.7
     hover_s: float = 1.5  # hovering at start and end
+    # at rest before the flight (s): on its landing gear or held still, as the real TI bag
+    # starts -- no sway, jitter or gusts, so the gyro reads its bias (the MEMS worlds: 2 s)
+    rest_s: float = 0.0
     sample_rate_hz: float = 100.0  # spline knots
     file_yaw: str = "auto"  # "auto" (from the file's orientation), "travel", "x", "z" axis
     file_min_extent_m: float = 6.0  # smaller file paths are scaled up to this extent
@@ -276,6 +279,7 @@ class TrajectoryConfig:
             altitude_sway_m=self.altitude_sway_m,
             altitude_wander_m=self.altitude_wander_m,
             hover_s=self.hover_s,
+            rest_s=self.rest_s,
             file_smoothing_s=self.file_smoothing_s,
             rotor_drag_1_s=self.rotor_drag_1_s,
             tilt_lag_s=self.tilt_lag_s,
@@ -871,11 +875,16 @@ def world_config(
     return with_realism(config, realism)
 
 
+REALISM_REST_S = 2.0  # the MEMS worlds start at rest this long (a drone before take-off)
+
+
 def with_realism(config: SimConfig, on: bool) -> SimConfig:
-    """``config`` with the radar's environment returns and the MEMS gyro model on (``on``) or
-    off (the warehouse presets' radar and gyro)."""
+    """``config`` with the radar's environment returns, the MEMS gyro model and a start at rest
+    of :data:`REALISM_REST_S` on (``on``) or off (the warehouse presets' radar, gyro and
+    hovering start)."""
     return replace(
         config,
         radar=replace(config.radar, environment_returns=bool(on)),
         imu=replace(config.imu, gyro_model="mems" if on else "legacy"),
+        trajectory=replace(config.trajectory, rest_s=REALISM_REST_S if on else 0.0),
     )

@@ -21,6 +21,7 @@ from fusion_slam.sim.trajectory import (
     plan_trajectory,
     route_waypoints,
     with_attitude,
+    with_rest,
 )
 from fusion_slam.sim.world import World, build_room, build_warehouse
 from fusion_slam.sim.worlds import build_world
@@ -88,6 +89,7 @@ def build_scene(config: SimConfig, streams: dict[str, np.random.Generator] | Non
         trajectory = plan_trajectory(waypoints, config.trajectory, rng["trajectory"])
     # roll / pitch of a quadrotor flying that path (drawn after the path: same path either way)
     trajectory = with_attitude(trajectory, config.trajectory, rng["trajectory"])
+    trajectory = with_rest(trajectory, config.trajectory.rest_s)
     clearance = check_clearance(trajectory, world)
     full_duration = trajectory.duration_s
     lighting = build_lighting(config.lighting, world.bounds_m, full_duration, rng["lighting"])

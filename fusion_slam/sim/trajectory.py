@@ -391,6 +391,21 @@ def with_attitude(traj: Trajectory, cfg: TrajectoryConfig, rng: np.random.Genera
     return Trajectory(t, k[:, 0], k[:, 1], k[:, 2], k[:, 3], roll, pitch)
 
 
+def with_rest(traj: Trajectory, rest_s: float) -> Trajectory:
+    """``traj`` delayed by ``rest_s`` seconds at rest at its first pose (the platform on its
+    landing gear or held still before the flight: no motion, attitude constant); ``traj``
+    itself when ``rest_s`` is 0."""
+    if rest_s <= 0:
+        return traj
+    step = float(np.median(np.diff(traj.t_s)))
+    n = max(int(round(rest_s / step)), 1)
+    t = np.concatenate([np.arange(n) * step, traj.t_s + n * step])
+    k = np.vstack([np.repeat(traj.knots[:1], n, axis=0), traj.knots])
+    if traj.level:
+        return Trajectory(t, k[:, 0], k[:, 1], k[:, 2], k[:, 3])
+    return Trajectory(t, k[:, 0], k[:, 1], k[:, 2], k[:, 3], k[:, 4], k[:, 5])
+
+
 def check_clearance(
     traj: Trajectory, world: World, min_clearance_m: float = MIN_CLEARANCE_M
 ) -> float:
