@@ -224,6 +224,7 @@ class Slam:
         codes = self.frontend.process(chunk)
         gyro_t = chunk.imu.t_us
         gyro_z = chunk.imu.gyro_rad_s[:, 2] if len(chunk.imu) else np.zeros(0)
+        gyro_xy = chunk.imu.gyro_rad_s[:, :2] if len(chunk.imu) else np.zeros((0, 2))
         # A code stamped t closes the window ending at t, and may arrive with the chunk before
         # the radar frame stamped t: codes go first at equal times, whatever the chunking.
         timeline = [(c.t_us, 0, c) for c in codes] + [(f.t_us, 1, f) for f in chunk.radar_frames]
@@ -234,14 +235,14 @@ class Slam:
         for t_us, kind, item in timeline:
             g1 = int(np.searchsorted(gyro_t, t_us, side="left"))
             if g1 > g0:
-                self.ekf.predict_gyro(gyro_t[g0:g1], gyro_z[g0:g1])
+                self.ekf.predict_gyro(gyro_t[g0:g1], gyro_z[g0:g1], gyro_xy[g0:g1])
                 g0 = g1
             if kind == 1:
                 self._radar_frame(t_us, item.detections)
             else:
                 self._code_sample(t_us, item.code, result)
         if g0 < gyro_t.size:
-            self.ekf.predict_gyro(gyro_t[g0:], gyro_z[g0:])
+            self.ekf.predict_gyro(gyro_t[g0:], gyro_z[g0:], gyro_xy[g0:])
         if self._step_odometry:
             result.odometry = np.array(self._step_odometry, dtype=POSE2_DTYPE)
         return result

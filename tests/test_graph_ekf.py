@@ -289,6 +289,22 @@ def test_static_initialisation_finds_the_gyro_bias():
     assert ekf.static_bias_rad_s == pytest.approx(bias, abs=5e-4)
     assert ekf.gyro_bias_rad_s == pytest.approx(bias, abs=5e-4)
     assert abs(ekf.pose_xyyaw[2]) < 0.01  # without the bias: 0.0075 rad/s * 3 s = 0.0225
+    # At rest with a sparse, noisy radar (8 detections, 0.06 m/s Doppler noise: single fits
+    # above static_speed_m_s, but consistent with zero): still initialised.
+    ekf3 = RadarGyroEkf(cfg, RADAR_TO_BODY_FORWARD)
+    g0, fast = 0, 0
+    for t_r in range(100_000, 1_500_001, 100_000):
+        g1 = int(np.searchsorted(t, t_r))
+        ekf3.predict_gyro(t[g0:g1], gyro[g0:g1])
+        g0 = g1
+        sparse = np.zeros(8, RADAR_DETECTION_DTYPE)
+        sparse["x_m"], sparse["y_m"] = rng.uniform(-5, 5, 8), rng.uniform(0.5, 9, 8)
+        sparse["doppler_m_s"] = rng.normal(0, 0.06, 8)
+        ekf3.update_radar(t_r, sparse)
+        m = ekf3.last_velocity
+        fast += m is not None and np.hypot(*m.velocity_body_m_s) > cfg.static_speed_m_s
+    assert fast > 0  # the old speed-only test would have given up
+    assert ekf3.static_bias_rad_s == pytest.approx(bias, abs=1e-3)
     # Moving from the start: no static initialisation.
     ekf2 = RadarGyroEkf(cfg, RADAR_TO_BODY_FORWARD)
     ekf2.predict_gyro(t[:20], gyro[:20])
@@ -297,14 +313,44 @@ def test_static_initialisation_finds_the_gyro_bias():
     assert ekf2.static_bias_rad_s is None and not ekf2._static_pending
 
 
+def test_static_initialisation_refuses_a_gusty_hover():
+    """Hovering: the radar sees no speed and the yaw rate is steady (inside the bias range),
+    but gusts roll and pitch the body, which the gyro's x / y rates show: no bias is taken;
+    the same yaw data without the x / y rates passes (they are what decides)."""
+    rng = np.random.default_rng(7)
+    cfg = dataclasses.replace(CONFIG, static_init_s=1.0)
+    t = np.arange(0, 2_000_001, 1000)
+    noise = GYRO_NOISE / np.sqrt(0.001)
+    gyro_z = 0.015 + rng.normal(0, noise, t.size)
+    gust = 0.03 * np.sin(2 * np.pi * 0.8 * t * 1e-6)[:, None] * np.array([1.0, -0.7])
+    gyro_xy = gust + rng.normal(0, noise, (t.size, 2))
+    d = np.zeros(40, RADAR_DETECTION_DTYPE)
+    d["x_m"], d["y_m"] = rng.uniform(-5, 5, 40), rng.uniform(0.5, 9, 40)
+    d["doppler_m_s"] = rng.normal(0, 0.01, 40)
+    found = {}
+    for with_xy in (True, False):
+        ekf = RadarGyroEkf(cfg, RADAR_TO_BODY_FORWARD)
+        g0 = 0
+        for t_r in range(100_000, 2_000_001, 100_000):
+            g1 = int(np.searchsorted(t, t_r))
+            ekf.predict_gyro(t[g0:g1], gyro_z[g0:g1], gyro_xy[g0:g1] if with_xy else None)
+            g0 = g1
+            ekf.update_radar(t_r, d)
+        found[with_xy] = ekf.static_bias_rad_s
+    assert found[True] is None
+    assert found[False] == pytest.approx(0.015, abs=1e-3)
+
+
 @pytest.mark.parametrize("kind", ["slow_yaw", "wobble"])
 def test_static_initialisation_refuses_a_turning_hover(kind):
-    """Radar-static but yawing in place (which the radar cannot see): no bias is taken."""
+    """Radar-static but yawing in place (which the radar cannot see) faster than any gyro
+    bias (``static_max_rate_rad_s``), or wobbling: no bias is taken."""
     rng = np.random.default_rng(6)
-    ekf = RadarGyroEkf(dataclasses.replace(CONFIG, static_init_s=1.0), RADAR_TO_BODY_FORWARD)
+    cfg = dataclasses.replace(CONFIG, static_init_s=1.0)
+    ekf = RadarGyroEkf(cfg, RADAR_TO_BODY_FORWARD)
     t = np.arange(0, 2_000_001, 1000)
     yaw_rate = (
-        np.full(t.size, 0.03)
+        np.full(t.size, 1.5 * cfg.static_max_rate_rad_s)
         if kind == "slow_yaw"
         else 0.01 + 0.05 * np.sin(2 * np.pi * 1.5 * t * 1e-6)
     )

@@ -100,6 +100,42 @@ def test_3d_fit_handles_vertical_velocity():
     np.testing.assert_allclose(m.velocity_radar_m_s, [0.0, 1.0, 0.5], atol=0.03)
 
 
+def floor_ring(v_radar: np.ndarray, seed: int, n: int = 25) -> np.ndarray:
+    """Detections on the floor ahead (elevation ~ -14 deg at every range) in a 40 deg wide
+    sector: the lines of sight barely tell a climb from a forward speed."""
+    rng = np.random.default_rng(seed)
+    d = np.zeros(n, RADAR_DETECTION_DTYPE)
+    azimuth, rng_m = np.deg2rad(rng.uniform(-20, 20, n)), rng.uniform(2, 8, n)
+    d["x_m"], d["y_m"] = rng_m * np.sin(azimuth), rng_m * np.cos(azimuth)
+    d["z_m"] = -0.25 * rng_m + rng.normal(0, 0.05, n)
+    p = np.stack([d["x_m"], d["y_m"], d["z_m"]], axis=1).astype(float)
+    u = p / np.linalg.norm(p, axis=1, keepdims=True)
+    d["doppler_m_s"] = -(u @ v_radar) + rng.normal(0, 0.05, n)
+    return d
+
+
+def test_3d_fit_vertical_prior_holds_weak_elevation_frames():
+    """Floor returns at one elevation: vz and the forward speed are confounded, and an
+    unregularised 3D fit's horizontal velocity swings with the noise; the vertical-speed prior
+    halves its error."""
+    v = np.array([0.3, 1.0, 0.0])
+    tight = estimator(velocity_fit_3d=True, vertical_speed_sigma_m_s=0.5)
+    loose = estimator(velocity_fit_3d=True, vertical_speed_sigma_m_s=1e6)
+    err_prior, err_loose = [], []
+    for seed in range(40):
+        d = floor_ring(v, seed)
+        a, b = tight(d), loose(d)
+        err_prior.append(np.linalg.norm(a.velocity_radar_m_s[:2] - v[:2]))
+        err_loose.append(np.linalg.norm(b.velocity_radar_m_s[:2] - v[:2]))
+        assert a.cov_radar[2, 2] <= 0.5**2 + 0.05**2  # never wider than the prior (+ floor)
+    assert np.median(err_prior) < 0.6 * np.median(err_loose)
+
+
+def test_vertical_speed_sigma_must_be_positive():
+    with pytest.raises(ConfigError, match="vertical_speed_sigma_m_s"):
+        OdometryConfig(vertical_speed_sigma_m_s=0.0)
+
+
 def test_3d_fit_falls_back_to_2d_without_elevation():
     d = static_scene([0.2, 1.0, 0.0], n=40, noise=0.01)  # every z = 0
     m = estimator(velocity_fit_3d=True)(d)

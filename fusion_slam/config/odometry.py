@@ -21,7 +21,12 @@ class OdometryConfig:
     ransac_threshold_m_s: float = 0.15  # Doppler inlier threshold
     min_inlier_ratio: float = 0.5
     ransac_seed: int = 0  # RANSAC draws are reproducible
-    velocity_fit_3d: bool = False  # fit (vx, vy, vz) instead of (vx, vy) with vz = 0
+    # fit (vx, vy, vz) instead of (vx, vy) with vz = 0: drones climb and sway, carried sensors
+    # bounce; frames without elevation spread fall back on the 2D fit
+    velocity_fit_3d: bool = True
+    # 3D fit: prior sigma of the sensor's vertical speed (m/s; a drone's climb rate, a carried
+    # sensor's step bounce), which keeps frames with little elevation spread well posed
+    vertical_speed_sigma_m_s: float = 0.5
     doppler_sigma_floor_m_s: float = 0.03  # floor on the per-detection Doppler sigma
     median_lateral_sigma_m_s: float = 0.5  # median estimator: lateral pseudo-measurement sigma
     gyro_noise_rad_s_sqrt_hz: float = 1.7e-4
@@ -42,11 +47,18 @@ class OdometryConfig:
     # world velocity constant (the body velocity turns with -dyaw; observes the gyro bias, but
     # biases it when the velocity really follows the heading -- see graph/ekf.py).
     velocity_model: str = "body"
-    # Gyro-bias initialisation from the first static_init_s of radar-static data (0 = off):
-    # only for platforms starting at rest -- the radar cannot see a slow yaw in place.
-    static_init_s: float = 0.0
+    # Gyro-bias initialisation from the first static_init_s of radar-static data (0 = off;
+    # declines by itself when the body moves, hovers or turns from the start, see graph/ekf.py):
+    # a MEMS gyro's turn-on offset (+-1 deg/s typical) is only measurable at rest.
+    static_init_s: float = 1.0
     static_speed_m_s: float = 0.05  # radar speed below which the body counts as static
-    static_max_rate_rad_s: float = 0.02  # a static-window gyro mean above this is not a bias
+    # a static-window gyro mean above this is a yaw, not a bias: 3 x the +-1 deg/s typical
+    # zero-rate offset of consumer MEMS gyros (Bosch BMI088 datasheet), 3 deg/s
+    static_max_rate_rad_s: float = 0.0524
+    # bias sigma left after a static initialisation: the window measures the turn-on offset,
+    # not the warm-up drift still to come, which the radar cannot observe either: TCO x heating,
+    # 0.015-0.05 deg/s/K (BMI088, ICM-20948 datasheets) x ~10 K = 0.15-0.5 deg/s; 0.29 deg/s
+    static_residual_bias_sigma_rad_s: float = 0.005
 
     def __post_init__(self) -> None:
         if self.velocity_estimator not in VELOCITY_ESTIMATORS:
@@ -84,6 +96,8 @@ class OdometryConfig:
             max_gyro_gap_s=self.max_gyro_gap_s,
             static_speed_m_s=self.static_speed_m_s,
             static_max_rate_rad_s=self.static_max_rate_rad_s,
+            static_residual_bias_sigma_rad_s=self.static_residual_bias_sigma_rad_s,
+            vertical_speed_sigma_m_s=self.vertical_speed_sigma_m_s,
         )
         if not 0.0 <= self.min_inlier_ratio <= 1.0:
             raise ConfigError(

@@ -40,13 +40,18 @@ odometry edges as independent, which is what a pose graph of BetweenFactors assu
 correlation it drops (through the shared velocity and bias) is small whenever radar updates are
 frequent compared with keyframes.
 
-Static initialisation (``static_init_s`` > 0, off by default): while the radar velocity stays
-below ``static_speed_m_s`` from the start, the gyro is averaged; after ``static_init_s`` of such
-data the bias is set to that mean, unless the mean exceeds ``static_max_rate_rad_s`` or the gyro
-varies more than 3x its white noise (the body is turning). The radar cannot see a yaw in place
-(static points keep zero Doppler), so only enable it for platforms that start at rest on the
-ground: a hovering drone yawing slowly at 0.03 rad/s passes every other test. With the "body"
-velocity model the static window is the only source of bias information.
+Static initialisation (``static_init_s`` > 0, 1 s by default): while the radar velocity stays
+below ``static_speed_m_s`` or consistent with zero (each fit within ``mahalanobis_gate`` of
+zero under the fit's own covariance) from the start, the gyro is averaged; after
+``static_init_s`` of such data the bias is set to that mean (its sigma no smaller than
+``static_residual_bias_sigma_rad_s``: the warm-up drift still to come), unless the mean exceeds
+``static_max_rate_rad_s`` (3 x a MEMS gyro's turn-on offset: a yaw, not a bias) or the gyro
+varies more than 3x its white noise on any axis it is given (hovering: gusts roll and pitch the
+body; carried: the hand turns it). A body that
+starts in motion (every warehouse preset hovers from its first frame) keeps the prior bias.
+The radar cannot see a steady yaw in place (static points keep zero Doppler): a platform that
+starts yawing steadily below ``static_max_rate_rad_s`` would take that rate for a bias. With
+the "body" velocity model the static window is the only source of bias information.
 
 Prediction runs either per sample (:meth:`predict`, the filterpy path, numpy) or in chunks through
 a numba kernel (``batch_predict``) whose plain numpy twin is ``tests/naive_ekf.py``.
@@ -296,6 +301,9 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         self._static_sum2 = 0.0  # sum of squared gyro samples
         self._static_n = 0
         self._static_time_s = 0.0
+        self._static_xy_sum = np.zeros(2)  # gyro x / y over the static window (rad/s)
+        self._static_xy_sum2 = np.zeros(2)
+        self._static_xy_n = 0
         self.static_bias_rad_s: float | None = None  # the bias found, once applied
         self.x = np.zeros((DIM_X, 1))
         self.P = np.diag(
@@ -334,11 +342,18 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         self.x_prior = self.x.copy()
         self.P_prior = self.P.copy()
 
-    def predict_gyro(self, t_us: np.ndarray, gyro_z_rad_s: np.ndarray) -> None:
+    def predict_gyro(
+        self,
+        t_us: np.ndarray,
+        gyro_z_rad_s: np.ndarray,
+        gyro_xy_rad_s: np.ndarray | None = None,
+    ) -> None:
         """Integrate gyro samples (``t_us`` int64 increasing, ``gyro_z_rad_s`` body z, CCW).
 
         Each sample's rate holds over the interval since the previous sample (the first sample
         ever only sets the clock). Samples not after the filter time only refresh the held rate.
+        ``gyro_xy_rad_s`` (n, 2), the body x / y rates, serve only the static initialisation: a
+        body at rest does not roll or pitch either (a hovering one does, with every gust).
         """
         t = np.asarray(t_us, dtype=np.int64).reshape(-1)
         w = np.asarray(gyro_z_rad_s, dtype=np.float64).reshape(-1)
@@ -363,6 +378,15 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         prev = np.maximum(prev, self._t_us)
         gaps = (t - prev) * 1e-6
         self._check_gap(float(gaps.max()), int(t[int(np.argmax(gaps))]))
+        if self._static_pending and gyro_xy_rad_s is not None:
+            xy = np.asarray(gyro_xy_rad_s, dtype=np.float64)
+            if xy.shape != (t.size, 2):
+                raise OdometryError(f"gyro x / y rates {xy.shape} do not match {t.size} samples")
+            xy = xy[gaps > 0]
+            if xy.size and np.all(np.isfinite(xy)):
+                self._static_xy_sum += xy.sum(axis=0)
+                self._static_xy_sum2 += (xy**2).sum(axis=0)
+                self._static_xy_n += xy.shape[0]
         self._integrate(gaps, w)
         self._t_us = max(self._t_us, int(t[-1]))
         self._last_gyro_t_us = int(t[-1])
@@ -450,7 +474,12 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         """Static initialisation: while the radar sees no motion, average the gyro; after
         ``static_init_s`` set the bias to that mean (if plausible). Motion first: give up."""
         c = self.config
-        if float(np.hypot(*m.velocity_body_m_s)) > c.static_speed_m_s:
+        # moving: a frame faster than static_speed_m_s *and* inconsistent with zero under the
+        # fit's own covariance (its Doppler residuals, without the fusion floor): a sparse,
+        # noisy frame of a body at rest is not, a hovering sway of a few cm/s is
+        v = np.asarray(m.velocity_body_m_s, dtype=np.float64)
+        nees = float(v @ np.linalg.lstsq(m.fit_cov_body, v, rcond=None)[0])
+        if float(np.hypot(*v)) > c.static_speed_m_s and nees > c.mahalanobis_gate:
             self._static_pending = False
             log.info("moving before %.2f s of static data: no static bias init", c.static_init_s)
             return
@@ -465,11 +494,17 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         n = max(self._static_n, 1)
         std = float(np.sqrt(max(self._static_sum2 / n - mean**2, 0.0)))
         expected = c.gyro_noise_rad_s_sqrt_hz * np.sqrt(n / self._static_time_s)
+        if self._static_xy_n:
+            k = self._static_xy_n
+            mean_xy = self._static_xy_sum / k
+            std_xy = np.sqrt(np.maximum(self._static_xy_sum2 / k - mean_xy**2, 0.0))
+            std = max(std, float(std_xy.max()))
         if std > 3.0 * expected:
             log.info("static window gyro std %.4f > 3 x noise %.4f: moving", std, expected)
             return
         var = c.gyro_noise_rad_s_sqrt_hz**2 / self._static_time_s
         var += (c.gyro_bias_walk_rad_s2_sqrt_hz**2) * self._static_time_s
+        var = max(var, c.static_residual_bias_sigma_rad_s**2)  # the warm-up drift to come
         self.x[IBIAS, 0] = mean
         self.P[IBIAS, :] = 0.0
         self.P[:, IBIAS] = 0.0

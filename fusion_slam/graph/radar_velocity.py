@@ -50,7 +50,8 @@ class VelocityMeasurement:
     ``velocity_radar_m_s`` (3,): the sensor's velocity in the radar frame (TI: x right, y forward,
     z up; z is 0 unless fitted in 3D). ``velocity_body_m_s`` (2,): the body origin's velocity in
     the body frame (x forward, y left), lever arm removed. ``cov_body`` (2, 2) and ``cov_radar``
-    (3, 3) in (m/s)^2. ``inlier_ratio``: inliers / usable detections; ``residual_rms_m_s``: RMS
+    (3, 3) in (m/s)^2, with the ``velocity_sigma_floor_m_s`` added; ``fit_cov_body`` (2, 2): the
+    fit's own covariance without it (what the Doppler residuals say). ``inlier_ratio``: inliers / usable detections; ``residual_rms_m_s``: RMS
     Doppler residual over inliers; ``n_used``: detections the estimate rests on; ``inliers`` (n,):
     mask over the input detections.
     """
@@ -65,6 +66,7 @@ class VelocityMeasurement:
     n_total: int
     estimator: str
     inliers: np.ndarray = field(repr=False)
+    fit_cov_body: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
 
 
 def check_extrinsic(radar_to_body: np.ndarray) -> np.ndarray:
@@ -158,6 +160,7 @@ class RadarVelocityEstimator:
     ransac_threshold_m_s: float
     min_inlier_ratio: float
     fit_3d: bool
+    vertical_speed_sigma_m_s: float
     doppler_sigma_floor_m_s: float
     velocity_sigma_floor_m_s: float
     median_lateral_sigma_m_s: float
@@ -184,6 +187,7 @@ class RadarVelocityEstimator:
             ransac_threshold_m_s=config.ransac_threshold_m_s,
             min_inlier_ratio=config.min_inlier_ratio,
             fit_3d=config.velocity_fit_3d,
+            vertical_speed_sigma_m_s=config.vertical_speed_sigma_m_s,
             doppler_sigma_floor_m_s=config.doppler_sigma_floor_m_s,
             velocity_sigma_floor_m_s=config.radar_velocity_sigma_m_s,
             median_lateral_sigma_m_s=config.median_lateral_sigma_m_s,
@@ -257,14 +261,24 @@ class RadarVelocityEstimator:
             return None
         a = -units[inl]
         ata = a.T @ a
-        if np.linalg.cond(ata) > _MAX_CONDITION:
+        if np.linalg.cond(ata[:2, :2]) > _MAX_CONDITION:
             return None
-        v = np.linalg.solve(ata, a.T @ d[inl])
-        resid = d + units @ v
-        s2 = float(np.sum(resid[inl] ** 2) / max(m - dims, 1))
-        s2 = max(s2, self.doppler_sigma_floor_m_s**2)
+        # 3D: the prior vz ~ N(0, vertical_speed_sigma_m_s^2) in the normal equations, in units
+        # of the Doppler variance (a frame with little elevation spread falls back on the prior)
+        prior = np.zeros((dims, dims))
+        s2 = self.doppler_sigma_floor_m_s**2
+        for _ in range(2 if dims == 3 else 1):
+            if dims == 3:
+                prior[2, 2] = s2 / self.vertical_speed_sigma_m_s**2
+            normal = ata + prior
+            if np.linalg.cond(normal) > _MAX_CONDITION:
+                return None
+            v = np.linalg.solve(normal, a.T @ d[inl])
+            resid = d + units @ v
+            s2 = float(np.sum(resid[inl] ** 2) / max(m - dims, 1))
+            s2 = max(s2, self.doppler_sigma_floor_m_s**2)
         cov = np.zeros((3, 3))
-        cov[:dims, :dims] = s2 * np.linalg.inv(ata)
+        cov[:dims, :dims] = s2 * np.linalg.inv(normal)
         vel = np.zeros(3)
         vel[:dims] = v
         return self._finish(vel, cov, usable, inl, resid, m, n_total, wz)
@@ -282,8 +296,9 @@ class RadarVelocityEstimator:
     ) -> VelocityMeasurement:
         floor = self.velocity_sigma_floor_m_s**2
         fitted_z = cov_radar[2, 2] > 0.0
-        cov_radar = cov_radar + np.diag([floor, floor, floor if fitted_z else 0.0])
         rot = self.radar_to_body[:3, :3]
+        fit_cov_body = (rot @ cov_radar @ rot.T)[:2, :2]
+        cov_radar = cov_radar + np.diag([floor, floor, floor if fitted_z else 0.0])
         lever = self.radar_to_body[:3, 3]
         omega_x_l = np.array([-wz * lever[1], wz * lever[0], 0.0])
         vel_body = rot @ vel_radar - omega_x_l
@@ -303,6 +318,7 @@ class RadarVelocityEstimator:
             n_total=n_total,
             estimator=self.estimator,
             inliers=mask,
+            fit_cov_body=0.5 * (fit_cov_body + fit_cov_body.T),
         )
 
 
