@@ -261,11 +261,16 @@ def run_row(metrics: dict, run_dir: Path, realtime_factor: float) -> dict:
 
 
 def measure_flight(
-    flight: Flight, backends: tuple[str, ...], out_root: str | None, modality: str = MODALITY
+    flight: Flight,
+    backends: tuple[str, ...],
+    out_root: str | None,
+    modality: str = MODALITY,
+    config_path: str | None = None,
 ) -> list[dict]:
     """Simulate (or reuse) ``flight`` and run it with every back-end (in a worker process);
-    the run folders go under ``out_root`` (kept) or a temporary folder."""
-    from fusion_slam.config import SlamConfig
+    the run folders go under ``out_root`` (kept) or a temporary folder. ``config_path``: a YAML
+    config instead of the defaults (for comparisons on the tuning set)."""
+    from fusion_slam.config import load_config
     from fusion_slam.pipeline import run_sequence
 
     started = time.perf_counter()
@@ -275,7 +280,9 @@ def measure_flight(
     with tempfile.TemporaryDirectory(prefix="gen_") as tmp:
         root = Path(out_root) if out_root else Path(tmp)
         for backend in backends:
-            config = dataclasses.replace(SlamConfig(), modality=modality, backend=backend)
+            config = dataclasses.replace(
+                load_config(config_path), modality=modality, backend=backend
+            )
             run_dir = root / f"{flight.name}_{backend}"
             result = run_sequence(sequence, run_dir, config, plots=False, overwrite=True)
             row = {
@@ -380,8 +387,9 @@ def end_to_start_m(path: Path) -> float:
     return float(math.hypot(poses["x_m"][-1] - poses["x_m"][0], poses["y_m"][-1] - poses["y_m"][0]))
 
 
-def real_bag() -> list[dict]:
-    """``convert`` the TI bag (cached) and ``run --modality radar`` with both back-ends."""
+def real_bag(config_path: str | None = None) -> list[dict]:
+    """``convert`` the TI bag (cached) and ``run --modality radar`` with both back-ends
+    (``config_path``: a YAML config instead of the defaults)."""
     from fusion_slam.eval.report import read_closures, read_place_reuses
 
     sequence = CACHE / "ti_mmwave_rio_demo.h5"
@@ -392,9 +400,11 @@ def real_bag() -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="gen_bag_") as tmp:
         for backend in BACKENDS:
             out = Path(tmp) / backend
+            extra = ["--config", str(config_path)] if config_path else []
             summary = json.loads(
                 _cli("run", str(sequence), "--out", str(out), "--modality", "radar",
-                     "--backend", backend, "--no-plots", "--json").strip().splitlines()[-1]
+                     "--backend", backend, "--no-plots", "--json", *extra
+                     ).strip().splitlines()[-1]
             )  # fmt: skip
             # no ground truth, so no metrics.json: the closures and re-uses from their files
             closures = read_closures(out / "loop_closures.csv")
@@ -423,16 +433,17 @@ def run_flights(
     jobs: int,
     out_root: str | None,
     modality: str = MODALITY,
+    config_path: str | None = None,
 ) -> list[dict]:
     """Every flight with every back-end, ``jobs`` processes; rows in table order."""
     results: dict[int, list[dict]] = {}
     if jobs <= 1:
         for i, f in enumerate(selected):
-            results[i] = measure_flight(f, backends, out_root, modality)
+            results[i] = measure_flight(f, backends, out_root, modality, config_path)
             _progress(f, results[i])
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(measure_flight, f, backends, out_root, modality): i
+            futures = {pool.submit(measure_flight, f, backends, out_root, modality, config_path): i
                        for i, f in enumerate(selected)}  # fmt: skip
             for future in as_completed(futures):
                 i = futures[future]
@@ -464,6 +475,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--real-bag", action="store_true", help="also the TI radar bag's loop")
     parser.add_argument("--no-flights", action="store_true", help="only --real-bag")
     parser.add_argument("--json", action="store_true", help="one JSON object last")
+    parser.add_argument(
+        "--config", default=None, help="a YAML config instead of the defaults (tuning set only)"
+    )
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
@@ -473,12 +487,20 @@ def main(argv: list[str] | None = None) -> None:
         "set": args.set,
         "modality": args.modality,
         "backends": list(backends),
+        "config": args.config or "defaults",
     }
+    if args.config:
+        from fusion_slam.config import ConfigError, load_config
+
+        try:
+            load_config(args.config)
+        except (ConfigError, OSError) as exc:
+            parser.error(f"--config {args.config}: {exc}")
     rows: list[dict] = []
     if not args.no_flights:
         selected = flights(args.set, args.quick)
         started = time.perf_counter()
-        rows = run_flights(selected, backends, args.jobs, args.out, args.modality)
+        rows = run_flights(selected, backends, args.jobs, args.out, args.modality, args.config)
         figures["wall_s"] = time.perf_counter() - started
         print_table(
             f"Generalisation runs ({args.modality}, default config{', quick' if args.quick else ''})",
@@ -511,7 +533,7 @@ def main(argv: list[str] | None = None) -> None:
         figures["runs"] = rows
         figures.update(summary)
     if args.real_bag:
-        bag = real_bag()
+        bag = real_bag(args.config)
         print_table(
             f"TI radar bag (hand-held loop, ends at its start; target <= {BAG_TARGET_M} m)",
             [
