@@ -503,7 +503,9 @@ def main(argv: list[str] | None = None) -> None:
         rows = run_flights(selected, backends, args.jobs, args.out, args.modality, args.config)
         figures["wall_s"] = time.perf_counter() - started
         print_table(
-            f"Generalisation runs ({args.modality}, default config{', quick' if args.quick else ''})",
+            f"Generalisation runs ({args.modality}, "
+            f"{'config ' + args.config if args.config else 'default config'}"
+            f"{', quick' if args.quick else ''})",
             RUN_HEADER,
             [run_cells(r) for r in rows],
         )
