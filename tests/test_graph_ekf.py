@@ -492,3 +492,35 @@ def test_mount_misalignment_grows_lateral_sigma_with_distance(sigma_rad):
         assert lateral_sigma_m == pytest.approx(sigma_rad * 30.0, rel=0.1)
     else:
         assert lateral_sigma_m < 0.1 * 0.02 * 30.0
+
+
+def _blocks(rates: np.ndarray, per_block: int) -> list:
+    """(n, sums, sums of squares) of consecutive blocks of ``rates`` (n, axes)."""
+    out = []
+    for k in range(0, rates.shape[0] - per_block + 1, per_block):
+        b = rates[k : k + per_block]
+        out.append((per_block, b.sum(axis=0), (b**2).sum(axis=0)))
+    return out
+
+
+def test_rate_steadiness_chi2_is_chi2_at_rest_and_large_for_a_wander():
+    from scipy.stats import chi2
+
+    from fusion_slam.graph.ekf import rate_steadiness_chi2
+
+    rng = np.random.default_rng(3)
+    n = 1000
+    t_s = np.arange(n) * 1e-3
+    stats = []
+    for _ in range(200):  # at rest: constant bias + white noise, 20 chunks of 50 samples
+        rates = 0.01 + rng.normal(0, 0.005, (n, 3))
+        stat, dof = rate_steadiness_chi2(_blocks(rates, 50))
+        stats.append(stat)
+    assert dof == 19 * 3
+    assert np.mean(stats) == pytest.approx(dof, rel=0.1)  # chi2(dof) has mean dof
+    assert np.mean(np.array(stats) > chi2.ppf(0.999, dof)) < 0.01
+    # a yaw rate wandering by 0.01 rad/s over the second (hover yaw jitter), same noise
+    wander = 0.01 * np.sin(2 * np.pi * 0.7 * t_s)[:, None]
+    stat, dof = rate_steadiness_chi2(_blocks(0.01 + wander + rng.normal(0, 0.005, (n, 3)), 50))
+    assert stat > 5 * chi2.ppf(0.999, dof)
+    assert rate_steadiness_chi2(_blocks(rng.normal(0, 1, (100, 1)), 50)) == (0.0, 0)

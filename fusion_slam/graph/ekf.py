@@ -45,9 +45,11 @@ below ``static_speed_m_s`` or consistent with zero (each fit within ``mahalanobi
 zero under the fit's own covariance) from the start, the gyro is averaged; after
 ``static_init_s`` of such data the bias is set to that mean (its sigma no smaller than
 ``static_residual_bias_sigma_rad_s``: the warm-up drift still to come), unless the mean exceeds
-``static_max_rate_rad_s`` (3 x a MEMS gyro's turn-on offset: a yaw, not a bias) or the gyro
-varies more than 3x its white noise on any axis it is given (hovering: gusts roll and pitch the
-body; carried: the hand turns it). A body that
+``static_max_rate_rad_s`` (3 x a MEMS gyro's turn-on offset: a yaw, not a bias), or the gyro
+varies more than 3x its white noise, or its rate is not steady on any axis it is given: the
+means of the window's gyro chunks scatter more than their own white noise allows
+(:func:`rate_steadiness_chi2` above its 0.999 chi-square quantile; hovering, the yaw wanders
+and gusts roll and pitch the body, by far more than this). A body that
 starts in motion (every warehouse preset hovers from its first frame) keeps the prior bias.
 The radar cannot see a steady yaw in place (static points keep zero Doppler): a platform that
 starts yawing steadily below ``static_max_rate_rad_s`` would take that rate for a bias. With
@@ -64,6 +66,7 @@ import logging
 import numba
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
+from scipy.stats import chi2
 
 from fusion_slam import FusionSlamError
 from fusion_slam.config.odometry import OdometryConfig
@@ -76,6 +79,29 @@ log = logging.getLogger(__name__)
 DIM_X = 7
 IX, IY, IYAW, IVF, IVL, IBIAS, IMIS = range(DIM_X)
 _COV_FLOOR = 1e-12  # added to the diagonal of a keyframe covariance (m^2, rad^2)
+
+
+_STEADY_QUANTILE = 0.999  # chi-square quantile of the static window's rate-steadiness test
+
+
+def rate_steadiness_chi2(blocks: list[tuple[int, np.ndarray, np.ndarray]]) -> tuple[float, int]:
+    """Between-block scatter of gyro rates against their within-block white noise (one-way
+    ANOVA as a chi-square): ``blocks`` of (samples n, per-axis sums, per-axis sums of squares);
+    returns the statistic summed over the axes and its degrees of freedom (0: too little data).
+    A constant rate plus white noise gives chi2(dof); a rate that wanders gives more."""
+    rows = [(n, s, q) for n, s, q in blocks if n >= 2]
+    if len(rows) < 3:
+        return 0.0, 0
+    n = np.array([r[0] for r in rows], dtype=np.float64)[:, None]
+    width = min(r[1].size for r in rows)
+    s = np.array([r[1][-width:] for r in rows])
+    q = np.array([r[2][-width:] for r in rows])
+    total = n.sum()
+    within = np.maximum((q - s**2 / n).sum(axis=0) / (total - n.size), 1e-30)
+    means = s / n
+    grand = s.sum(axis=0) / total
+    stat = float(((n * (means - grand) ** 2).sum(axis=0) / within).sum())
+    return stat, (n.size - 1) * width
 
 
 class OdometryError(FusionSlamError):
@@ -301,9 +327,8 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         self._static_sum2 = 0.0  # sum of squared gyro samples
         self._static_n = 0
         self._static_time_s = 0.0
-        self._static_xy_sum = np.zeros(2)  # gyro x / y over the static window (rad/s)
-        self._static_xy_sum2 = np.zeros(2)
-        self._static_xy_n = 0
+        # per predict_gyro call: (samples, sums, sums of squares) of the rates (z, or x, y, z)
+        self._static_blocks: list[tuple[int, np.ndarray, np.ndarray]] = []
         self.static_bias_rad_s: float | None = None  # the bias found, once applied
         self.x = np.zeros((DIM_X, 1))
         self.P = np.diag(
@@ -378,15 +403,20 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         prev = np.maximum(prev, self._t_us)
         gaps = (t - prev) * 1e-6
         self._check_gap(float(gaps.max()), int(t[int(np.argmax(gaps))]))
-        if self._static_pending and gyro_xy_rad_s is not None:
-            xy = np.asarray(gyro_xy_rad_s, dtype=np.float64)
-            if xy.shape != (t.size, 2):
-                raise OdometryError(f"gyro x / y rates {xy.shape} do not match {t.size} samples")
-            xy = xy[gaps > 0]
-            if xy.size and np.all(np.isfinite(xy)):
-                self._static_xy_sum += xy.sum(axis=0)
-                self._static_xy_sum2 += (xy**2).sum(axis=0)
-                self._static_xy_n += xy.shape[0]
+        if self._static_pending:
+            rates = w[gaps > 0, None]
+            if gyro_xy_rad_s is not None:
+                xy = np.asarray(gyro_xy_rad_s, dtype=np.float64)
+                if xy.shape != (t.size, 2):
+                    raise OdometryError(
+                        f"gyro x / y rates {xy.shape} do not match {t.size} samples"
+                    )
+                if np.all(np.isfinite(xy)):
+                    rates = np.concatenate([xy[gaps > 0], rates], axis=1)
+            if rates.shape[0]:
+                self._static_blocks.append(
+                    (rates.shape[0], rates.sum(axis=0), (rates**2).sum(axis=0))
+                )
         self._integrate(gaps, w)
         self._t_us = max(self._t_us, int(t[-1]))
         self._last_gyro_t_us = int(t[-1])
@@ -494,13 +524,14 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         n = max(self._static_n, 1)
         std = float(np.sqrt(max(self._static_sum2 / n - mean**2, 0.0)))
         expected = c.gyro_noise_rad_s_sqrt_hz * np.sqrt(n / self._static_time_s)
-        if self._static_xy_n:
-            k = self._static_xy_n
-            mean_xy = self._static_xy_sum / k
-            std_xy = np.sqrt(np.maximum(self._static_xy_sum2 / k - mean_xy**2, 0.0))
-            std = max(std, float(std_xy.max()))
         if std > 3.0 * expected:
             log.info("static window gyro std %.4f > 3 x noise %.4f: moving", std, expected)
+            return
+        # A resting gyro's rate is steady: its block means scatter as its own white noise says
+        # (a slow yaw wander or a gust's roll passes the std test, not this one)
+        stat, dof = rate_steadiness_chi2(self._static_blocks)
+        if dof and stat > float(chi2.ppf(_STEADY_QUANTILE, dof)):
+            log.info("static window gyro rate unsteady (chi2 %.0f, %d dof): moving", stat, dof)
             return
         var = c.gyro_noise_rad_s_sqrt_hz**2 / self._static_time_s
         var += (c.gyro_bias_walk_rad_s2_sqrt_hz**2) * self._static_time_s
