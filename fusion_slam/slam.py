@@ -116,13 +116,19 @@ def _make_frontend_and_proposer(config: SlamConfig, meta: SequenceMeta, radar_pe
     frontend = make_frontend(
         fc, config.modality, meta.sensor_width, meta.sensor_height, radar_period_us
     )
-    proposer = LoopProposer(
-        theta=fc.theta(config.modality),
-        exclude_recent_s=fc.exclude_recent_s,
-        top_k=fc.top_k,
-        sequence_length=fc.sequence_length,
-        sequence_slopes=fc.sequence_slopes,
-    )
+    common = {
+        "theta": fc.theta(config.modality),
+        "exclude_recent_s": fc.exclude_recent_s,
+        "top_k": fc.top_k,
+        "sequence_length": fc.sequence_length,
+        "sequence_slopes": fc.sequence_slopes,
+    }
+    if fc.reencode_drift > 0:
+        from fusion_slam.frontends.proposals import ReencodingProposer
+
+        proposer = ReencodingProposer(encoder=frontend, reencode_drift=fc.reencode_drift, **common)
+    else:
+        proposer = LoopProposer(**common)
     return frontend, proposer
 
 
@@ -239,7 +245,7 @@ class Slam:
             if kind == 1:
                 self._radar_frame(t_us, item.detections)
             else:
-                self._code_sample(t_us, item.code, result)
+                self._code_sample(t_us, item.code, result, item.window)
         if g0 < gyro_t.size:
             self.ekf.predict_gyro(gyro_t[g0:], gyro_z[g0:])
         if self._step_odometry:
@@ -263,7 +269,9 @@ class Slam:
             self._pending_points.append(transform_points(points, delta))
             self._pending_meta.append((t_us, detections["doppler_m_s"]))
 
-    def _code_sample(self, t_us: int, code: np.ndarray, result: StepResult) -> None:
+    def _code_sample(
+        self, t_us: int, code: np.ndarray, result: StepResult, window: object = None
+    ) -> None:
         if self._has_keyframe:
             delta_now = np.asarray(self.ekf.delta_since_keyframe(t_us), dtype=np.float64)
             if not self.backend.wants_keyframe(delta_now):
@@ -288,12 +296,14 @@ class Slam:
         self.obstacle_map.add_node(node, points[keep], t_us=t_pts[keep], doppler_m_s=doppler[keep])
         if self.backend.uses_proposals:
             # a re-used keyframe still proposes (its place may meet another aisle's heading)
-            proposals = self.proposer.add(node, t_us, code, store=not reused)
+            extra = {} if window is None else {"window": window}  # re-encoding proposer
+            proposals = self.proposer.add(node, t_us, code, store=not reused, **extra)
             if proposals:
                 self.backend.add_proposals(proposals)
         elif not self.config.modality.is_frame_based:
             # RatSLAM matches views itself; keep the codes for the plots
-            self.proposer.add(node, t_us, code, propose=False)
+            extra = {} if window is None else {"window": window}
+            self.proposer.add(node, t_us, code, propose=False, **extra)
         self.backend_time_s += time.perf_counter() - started
         self._hand_off(result)
         self._reproject()

@@ -130,6 +130,7 @@ def _paper_fields(config: FrontendConfig) -> dict:
         "scaling": "welford",
         "fusion_dvs_weight": 1.0,
         "sequence_length": 1,
+        "reencode_drift": 0.0,
     }
 
 
@@ -170,6 +171,15 @@ class FrontendConfig:
     # 1 (default) is the paper's single-code matching.
     sequence_length: int = 1
     sequence_slopes: tuple[float, ...] = (0.8, 1.0, 1.25)
+    # (ours) re-encoding of stored places (frontends.proposals.ReencodingProposer): each stored
+    # place keeps its input spikes of the last reencode_span_s (the code window and a warm-up
+    # before it, so a place's memory does not grow with the flight); the proposer's codes are
+    # these inputs encoded from rest with learning off by the current dictionaries, and every
+    # stored code is encoded again once any ensemble's [Phi, W] has moved by more than
+    # reencode_drift (relative Frobenius norm) since the stored codes were last encoded.
+    # 0 (default) is off: the proposer keeps the live codes as they were when stored.
+    reencode_drift: float = 0.0
+    reencode_span_s: float = 0.5
     seed: int = 0
     # "ours": the fields as set; "paper": the paper's network and codes whatever the fields say
     # (Table I in both ensembles, DVS eta_d 3e-4 included; no consolidation; 64 coding neurons;
@@ -200,7 +210,9 @@ class FrontendConfig:
             scaling_eps=self.scaling_eps,
             fusion_dvs_weight=self.fusion_dvs_weight,
         )
-        require_non_negative("frontend", exclude_recent_s=self.exclude_recent_s)
+        require_non_negative(
+            "frontend", exclude_recent_s=self.exclude_recent_s, reencode_drift=self.reencode_drift
+        )
         if self.scaling not in SCALINGS:
             raise ConfigError(f"frontend.scaling must be one of {SCALINGS}, got '{self.scaling}'")
         if not 0.0 < self.scaling_ewma_alpha <= 1.0:
@@ -226,12 +238,18 @@ class FrontendConfig:
         for name, span_us in (
             ("average_window_s", self.average_window_s * 1e6),
             ("code_rate_hz", 1e6 / self.code_rate_hz),
+            ("reencode_span_s", self.reencode_span_s * 1e6),
         ):
             steps = span_us / self.bin_us
             if round(steps) < 1 or abs(steps - round(steps)) > 1e-6:
                 raise ConfigError(
                     f"frontend.{name} must span a whole number (>= 1) of bin_us={self.bin_us} bins"
                 )
+        if self.reencode_span_bins < self.window_bins:
+            raise ConfigError(
+                f"frontend.reencode_span_s = {self.reencode_span_s:g} s must be at least "
+                f"average_window_s = {self.average_window_s:g} s (it holds the code window)"
+            )
 
         self._check_memory()
 
@@ -271,6 +289,11 @@ class FrontendConfig:
     def window_bins(self) -> int:
         """Bins in the averaging window ``average_window_s``."""
         return int(round(self.average_window_s * 1e6 / self.bin_us))
+
+    @property
+    def reencode_span_bins(self) -> int:
+        """Bins of input a re-encodable place keeps (``reencode_span_s``)."""
+        return int(round(self.reencode_span_s * 1e6 / self.bin_us))
 
     @property
     def code_period_bins(self) -> int:

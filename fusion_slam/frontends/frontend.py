@@ -18,6 +18,17 @@ bin is processed once a chunk with ``t_end_us >= `` its end has arrived; data of
 is buffered, so the codes do not depend on how the sequence is cut into chunks. A code's
 ``t_us`` is the end of the bin that completes its period (``t0 + j * 100 ms``, j >= 1). Data
 older than the next unprocessed bin (out of order across chunks) is dropped with a warning.
+
+Re-encodable codes (ours, ``frontend.reencode_drift > 0``). Each code then also carries its
+:class:`CodeWindow`: every ensemble's input spikes of the last ``reencode_span_s`` (the
+``average_window_s`` code window and the warm-up before it; empty bins before the first chunk),
+as per-bin spike counts and active input indices (uint16 when the ensemble has at most 65,535
+inputs). :meth:`SnnFrontend.encode_windows` turns windows into codes with the current
+dictionaries: each ensemble is run over the whole span from rest with learning off (the
+ensembles' own state is untouched), its coding spikes in the last ``average_window_s`` are the
+rates, which are scaled with the current on-line scaler (without updating it) and weighted like
+the live codes. The warm-up lets the slow radar neurons (tau 0.17 s) settle, so the code is close
+to the live one. The proposer (``frontends.proposals.ReencodingProposer``) uses these codes.
 """
 
 from __future__ import annotations
@@ -45,11 +56,28 @@ _BLOCK_BINS = 200  # bins simulated per kernel call (bounds the temporary spike 
 
 
 @dataclass(frozen=True)
+class CodeWindow:
+    """The input spikes of one code's span (see the module docstring), per ensemble of the
+    modality in code order: ``bin_counts[e]`` the active inputs per bin (span bins), and
+    ``indices[e]`` the active input indices, bin after bin."""
+
+    bin_counts: tuple[np.ndarray, ...]
+    indices: tuple[np.ndarray, ...]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the stored arrays."""
+        return sum(a.nbytes for a in (*self.bin_counts, *self.indices))
+
+
+@dataclass(frozen=True)
 class PlaceCode:
-    """A scaled fused place code ``code`` (float64, ``code_size``) at time ``t_us`` (µs)."""
+    """A scaled fused place code ``code`` (float64, ``code_size``) at time ``t_us`` (µs); with
+    re-encoding on, ``window`` is the input it can be encoded again from."""
 
     t_us: int
     code: np.ndarray
+    window: CodeWindow | None = None
 
 
 class SnnFrontend:
@@ -140,6 +168,13 @@ class SnnFrontend:
         self._events = empty_events()
         self._frames: list[RadarFrame] = []
         self._warned_outside = False
+        # re-encodable codes: the last reencode_span_bins bins of input, per ensemble
+        self.records_windows = config.reencode_drift > 0
+        self._tail = {name: (np.zeros(0, np.int64), np.zeros(0, np.int64)) for name in self.names}
+        self._index_dtype = {
+            name: np.uint16 if self.ensembles[name].n_inputs <= 65535 else np.uint32
+            for name in self.names
+        }
 
     @property
     def code_size(self) -> int:
@@ -215,12 +250,65 @@ class SnnFrontend:
         counts = np.concatenate(
             [self.ensembles[name].run(*inputs[name]) for name in self.names], axis=1
         )
+        bins_before = self._bins_done
         self._bins_done += n_bins
+        samples = self.averager.push(counts)
+        windows = self._windows(inputs, bins_before, [b for b, _ in samples])
         out = []
-        for bins_seen, rates in self.averager.push(counts):
+        for (bins_seen, rates), window in zip(samples, windows):
             t_us = self._t0 + bins_seen * cfg.bin_us
-            out.append(PlaceCode(int(t_us), self.scaler(rates) * self._block_weights))
+            code = self.scaler(rates) * self._block_weights
+            out.append(PlaceCode(int(t_us), code, window))
         return out
+
+    def _windows(self, inputs: dict, bins_before: int, ends: list[int]) -> list[CodeWindow | None]:
+        """The :class:`CodeWindow` of each code ending after bin ``ends[j]`` (global bin
+        counts) of the block that started at bin ``bins_before``; keeps the input tail."""
+        if not self.records_windows:
+            return [None] * len(ends)
+        span = self.config.reencode_span_bins
+        per_code: list[tuple[list, list]] = [([], []) for _ in ends]
+        for name in self.names:
+            indptr, indices = inputs[name]
+            tail_counts, tail_idx = self._tail[name]
+            bin_counts = np.concatenate([tail_counts, np.diff(indptr)])
+            all_idx = np.concatenate([tail_idx, indices.astype(np.int64)])
+            ptr = np.zeros(bin_counts.size + 1, dtype=np.int64)
+            np.cumsum(bin_counts, out=ptr[1:])
+            base = bins_before - tail_counts.size  # global bin of bin_counts[0]
+            dtype = self._index_dtype[name]
+            for j, end in enumerate(ends):
+                e = end - base
+                s = max(e - span, 0)
+                pad = np.zeros(span - (e - s), dtype=dtype)
+                per_code[j][0].append(np.concatenate([pad, bin_counts[s:e].astype(dtype)]))
+                per_code[j][1].append(all_idx[ptr[s] : ptr[e]].astype(dtype))
+            keep = max(bin_counts.size - span, 0)
+            self._tail[name] = (bin_counts[keep:], all_idx[ptr[keep] :])
+        return [CodeWindow(tuple(c), tuple(i)) for c, i in per_code]
+
+    def encode_windows(self, windows: list[CodeWindow]) -> np.ndarray:
+        """Scaled codes (P, code_size) of ``windows`` with the current dictionaries and scaler
+        (see the module docstring); nothing of the front-end's state changes."""
+        span = self.config.reencode_span_bins
+        count_from = span - self.config.window_bins
+        if not windows:
+            return np.zeros((0, self._code_size))
+        blocks = []
+        for e, name in enumerate(self.names):
+            bin_counts = np.concatenate([w.bin_counts[e] for w in windows])
+            if bin_counts.size != span * len(windows):
+                raise FrontendError(f"a code window does not span {span} bins")
+            indptr = np.zeros(bin_counts.size + 1, dtype=np.int64)
+            np.cumsum(bin_counts, out=indptr[1:])
+            indices = np.concatenate([w.indices[e] for w in windows])
+            blocks.append(self.ensembles[name].encode_windows(indptr, indices, span, count_from))
+        rates = np.concatenate(blocks, axis=1) / self.config.average_window_s
+        return self.scaler.transform(rates) * self._block_weights
+
+    def dictionary_state(self) -> list[np.ndarray]:
+        """Copies of every ensemble's ``[Phi, W]`` (what :meth:`encode_windows` depends on)."""
+        return [a for name in self.names for a in self.ensembles[name].dictionary_state()]
 
 
 def make_frontend(

@@ -232,3 +232,68 @@ def _run_ensemble(
             if learning:
                 y = ye[n] * pow_n[gap]
                 ye[n] = y if abs(y) >= TRACE_FLOOR else 0.0
+
+
+@njit(**NJIT)
+def _encode_windows(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    bins_per_window: int,
+    count_from: int,
+    phi: np.ndarray,
+    w: np.ndarray,
+    scale: np.ndarray,
+    decay_m: float,
+    threshold: float,
+    eta_c: float,
+    counts: np.ndarray,
+) -> None:
+    """Encode windows from rest with learning off; their coding-spike counts into ``counts``.
+
+    Window p is the steps ``p * bins_per_window .. (p + 1) * bins_per_window - 1`` of the spike
+    list (``indices[indptr[k]:indptr[k + 1]]`` the unique active inputs of step k; any integer
+    dtype). Each window starts with the coding potentials and last spikes at zero; ``counts``
+    (P, M) int64 receives coding neuron i's spikes in steps ``count_from ..`` of window p. With
+    learning off the error neurons do not reach the coding neurons, so only the coding neurons
+    are simulated, in ``_run_ensemble``'s order of operations (the same spikes, bit for bit).
+    """
+    n_win = counts.shape[0]
+    m = phi.shape[1]
+    sc = scale[0]
+    g_c = 1.0 - decay_m
+    b = np.empty(m)
+    j_c = np.empty(m)
+    v_c = np.empty(m)
+    c_prev = np.empty(m, dtype=np.uint8)
+    for p in range(n_win):
+        for i in range(m):
+            v_c[i] = 0.0
+            c_prev[i] = 0
+            counts[p, i] = 0
+        for kk in range(bins_per_window):
+            k = p * bins_per_window + kk
+            for i in range(m):
+                b[i] = 0.0
+                j_c[i] = 0.0
+            for a in range(indptr[k], indptr[k + 1]):
+                n = indices[a]
+                for i in range(m):
+                    b[i] += phi[n, i]
+            for i in range(m):
+                b[i] *= sc
+            for jj in range(m):
+                if c_prev[jj]:
+                    for i in range(m):
+                        j_c[i] += w[i, jj]
+            for i in range(m):
+                v = decay_m * v_c[i] + g_c * (eta_c * (b[i] + j_c[i]))
+                if abs(v) < TRACE_FLOOR:
+                    v = 0.0
+                if v >= threshold:
+                    v = 0.0
+                    c_prev[i] = 1
+                    if kk >= count_from:
+                        counts[p, i] += 1
+                else:
+                    c_prev[i] = 0
+                v_c[i] = v

@@ -18,17 +18,33 @@ are left out of the mean, and a candidate needs at least ``ceil(L / 2)`` terms. 
 thresholds that mean. The proposer keeps the similarity rows of the last ``L - 1`` queries
 (``L - 1`` floats per stored code), so the cost per new code stays one matrix-vector product plus
 ``L * len(sequence_slopes)`` vector additions.
+
+**Re-encoding** (ours, ``frontend.reencode_drift > 0``): :class:`ReencodingProposer` keeps each
+stored place's input window (``frontends.frontend.CodeWindow``: the input spikes of the last
+``reencode_span_s``, a fixed span, so a place's memory does not grow with the flight) next to its
+code. Query and stored codes are the windows encoded from rest with learning off by the current
+dictionaries and scaled by the current on-line scaler (the front-end's ``encode_windows``), so a
+place and its revisit are coded by the same function. Before each new code the proposer measures
+how far the dictionaries have moved since the stored codes were last encoded,
+``sqrt(sum ||A - A_ref||_F^2 / sum ||A_ref||_F^2)`` over every ensemble's Phi and W (the largest
+ensemble's figure counts), and once it exceeds ``reencode_drift`` it encodes every stored window
+again in one batch (``kernels._encode_windows``) and replaces the stored codes.
 """
 
 from __future__ import annotations
 
+import logging
+import time
 from collections import deque
+from typing import Protocol
 
 import numpy as np
 
 from fusion_slam.buffers import grown
 from fusion_slam.frontends.errors import FrontendError
 from fusion_slam.types import Proposal
+
+log = logging.getLogger(__name__)
 
 
 class LoopProposer:
@@ -162,6 +178,121 @@ class LoopProposer:
             return np.zeros((0, 0), dtype=np.float32)
         codes = self._codes[: self._n : step].astype(np.float32)
         return codes @ codes.T
+
+
+class WindowEncoder(Protocol):
+    """What :class:`ReencodingProposer` needs of a front-end (``SnnFrontend``)."""
+
+    names: tuple[str, ...]
+
+    def encode_windows(self, windows: list) -> np.ndarray: ...
+
+    def dictionary_state(self) -> list[np.ndarray]: ...
+
+
+class ReencodingProposer(LoopProposer):
+    """:class:`LoopProposer` over codes that ``encoder`` computes from stored input windows
+    with its current dictionaries, encoded again when they have moved by more than
+    ``reencode_drift`` (see the module docstring)."""
+
+    def __init__(
+        self,
+        *,
+        encoder: WindowEncoder,
+        reencode_drift: float,
+        theta: float,
+        exclude_recent_s: float,
+        top_k: int,
+        sequence_length: int,
+        sequence_slopes: tuple[float, ...],
+    ) -> None:
+        if not reencode_drift > 0:
+            raise FrontendError(f"reencode_drift must be > 0, got {reencode_drift}")
+        super().__init__(
+            theta=theta,
+            exclude_recent_s=exclude_recent_s,
+            top_k=top_k,
+            sequence_length=sequence_length,
+            sequence_slopes=sequence_slopes,
+        )
+        self.encoder = encoder
+        self.reencode_drift = float(reencode_drift)
+        self._windows: list = []
+        self._reference: list[np.ndarray] | None = None
+        self.last_code: np.ndarray | None = None  # the last query's code
+        self.drift = 0.0  # the dictionaries' drift at the last query
+        self.n_reencodes = 0
+        self.reencode_s = 0.0  # wall time (s) of all re-encodings
+        self.reencoded_codes = 0  # stored codes encoded again, summed over re-encodings
+
+    @property
+    def window_bytes(self) -> int:
+        """Bytes of the stored input windows (the memory re-encoding adds)."""
+        return sum(w.nbytes for w in self._windows)
+
+    def dictionary_drift(self) -> float:
+        """Relative Frobenius drift of the dictionaries since the stored codes were encoded
+        (the largest of the ensembles'; 0 before the first code)."""
+        if self._reference is None:
+            return 0.0
+        state = self.encoder.dictionary_state()
+        worst = 0.0
+        for k in range(0, len(state), 2):  # [Phi, W] per ensemble
+            num = sum(
+                float(np.sum((a - r) ** 2))
+                for a, r in zip(state[k : k + 2], self._reference[k : k + 2])
+            )
+            den = sum(float(np.sum(r**2)) for r in self._reference[k : k + 2])
+            worst = max(worst, (num / den) ** 0.5 if den > 0 else 0.0)
+        return worst
+
+    def reencode(self) -> None:
+        """Encode every stored window with the current dictionaries and scaler; replace the
+        stored codes and take the dictionaries as the new reference."""
+        started = time.perf_counter()
+        if self._n:
+            codes = self.encoder.encode_windows(self._windows)
+            dim = self._codes.shape[1]
+            for j, code in enumerate(codes):
+                self._codes[j] = self._prepare(code, dim)
+            self.n_reencodes += 1
+            self.reencoded_codes += self._n
+        self._reference = self.encoder.dictionary_state()
+        spent = time.perf_counter() - started
+        self.reencode_s += spent
+        if self._n:
+            log.debug(
+                "re-encoded %d stored places in %.1f ms (drift %.4f)",
+                self._n,
+                1e3 * spent,
+                self.drift,
+            )
+
+    def add(
+        self,
+        node_id: int,
+        t_us: int,
+        code: np.ndarray,
+        propose: bool = True,
+        store: bool = True,
+        window=None,
+    ) -> list[Proposal]:
+        """:meth:`LoopProposer.add` with the code of ``window`` (the ``CodeWindow`` of the
+        front-end's ``code``, which is not used); re-encodes the stored codes first if the
+        dictionaries have moved more than ``reencode_drift``."""
+        if window is None:
+            raise FrontendError(
+                "the re-encoding proposer needs each code's input window "
+                "(a front-end built with frontend.reencode_drift > 0)"
+            )
+        self.drift = self.dictionary_drift()
+        if self._reference is None or self.drift > self.reencode_drift:
+            self.reencode()
+        self.last_code = self.encoder.encode_windows([window])[0]
+        proposals = super().add(node_id, t_us, self.last_code, propose, store)
+        if store:
+            self._windows.append(window)
+        return proposals
 
 
 def _unit(code: np.ndarray, dim: int) -> np.ndarray:

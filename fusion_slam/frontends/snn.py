@@ -101,7 +101,7 @@ import numpy as np
 
 from fusion_slam.config.frontend import EnsembleConfig
 from fusion_slam.frontends.errors import FrontendError
-from fusion_slam.frontends.kernels import _run_ensemble
+from fusion_slam.frontends.kernels import _encode_windows, _run_ensemble
 
 log = logging.getLogger(__name__)
 
@@ -295,6 +295,46 @@ class SnnEnsemble:
         self.n_error_spikes += int(n_err.sum())
         return spikes
 
+    def encode_windows(
+        self, indptr: np.ndarray, indices: np.ndarray, bins_per_window: int, count_from: int
+    ) -> np.ndarray:
+        """Coding-spike counts (P, M) int64 of P windows of ``bins_per_window`` bins each, every
+        one encoded from rest with learning off (what ``at_rest().run(..., learning=False)`` gives
+        window by window, without touching this ensemble's state), counted from bin
+        ``count_from`` of each window. ``indptr`` frames the P * bins_per_window bins."""
+        indptr = np.ascontiguousarray(indptr, dtype=np.int64)
+        indices = np.ascontiguousarray(indices)
+        k = int(bins_per_window)
+        if k < 1 or (indptr.shape[0] - 1) % k or not 0 <= int(count_from) < k:
+            raise FrontendError(
+                f"ensemble '{self.name}': {indptr.shape[0] - 1} bins are not whole windows of "
+                f"{bins_per_window} bins counted from bin {count_from}"
+            )
+        if indptr[0] != 0 or indptr[-1] != indices.shape[0]:
+            raise FrontendError(f"ensemble '{self.name}': indptr does not frame indices")
+        if indices.size and int(indices.max()) >= self.n_inputs:
+            raise FrontendError(f"ensemble '{self.name}': input index out of range")
+        counts = np.zeros(((indptr.shape[0] - 1) // k, self.n_coding), dtype=np.int64)
+        cfg = self.config
+        _encode_windows(
+            indptr,
+            indices,
+            k,
+            int(count_from),
+            self._phi,
+            self._w,
+            self._scale,
+            self._decay_m,
+            float(cfg.threshold),
+            float(cfg.eta_c),
+            counts,
+        )
+        return counts
+
+    def dictionary_state(self) -> list[np.ndarray]:
+        """The weights a code depends on, ``[Phi, W]`` (copies)."""
+        return [self.phi, self.w]
+
 
 class PatchEnsembles:
     """One SNN-STDP ensemble per patch of a ``rows x cols`` input grid (ours: spatially pooled
@@ -371,3 +411,28 @@ class PatchEnsembles:
             sub_ptr = np.searchsorted(bins[mine], np.arange(n_bins + 1), side="left")
             out.append(ens.run(sub_ptr, local[mine], learning))
         return np.concatenate(out, axis=1)
+
+    def encode_windows(
+        self, indptr: np.ndarray, indices: np.ndarray, bins_per_window: int, count_from: int
+    ) -> np.ndarray:
+        """:meth:`SnnEnsemble.encode_windows` of every patch, concatenated as in :meth:`run`."""
+        indptr = np.asarray(indptr, dtype=np.int64)
+        indices = np.asarray(indices)
+        n_bins = indptr.shape[0] - 1
+        if indices.size and int(indices.max()) >= self.n_inputs:
+            raise FrontendError(
+                f"ensemble '{self.name}': input index out of range for n_inputs={self.n_inputs}"
+            )
+        bins = np.repeat(np.arange(max(n_bins, 0)), np.diff(indptr))
+        patch = self._patch_of[indices]
+        local = self._local_of[indices]
+        out = []
+        for p, ens in enumerate(self.patches):
+            mine = patch == p
+            sub_ptr = np.searchsorted(bins[mine], np.arange(n_bins + 1), side="left")
+            out.append(ens.encode_windows(sub_ptr, local[mine], bins_per_window, count_from))
+        return np.concatenate(out, axis=1)
+
+    def dictionary_state(self) -> list[np.ndarray]:
+        """``[Phi, W]`` of every patch."""
+        return [a for e in self.patches for a in e.dictionary_state()]
