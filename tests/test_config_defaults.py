@@ -9,7 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from fusion_slam.config import GraphConfig, OdometryConfig, RatSlamConfig, SlamConfig
+from fusion_slam.config import (
+    FrontendConfig,
+    GraphConfig,
+    OdometryConfig,
+    RatSlamConfig,
+    SlamConfig,
+)
+from fusion_slam.frontends.proposals import ReencodingProposer
 from fusion_slam.frontends.rgb import IntensityProfileMatcher
 from fusion_slam.frontends.rgb_frontend import GrayFrameSampler
 from fusion_slam.graph.correlative import correlative_search
@@ -39,6 +46,9 @@ def test_frontend_defaults_are_the_papers_table_i() -> None:
     assert f.radar.eta_d == 3e-4  # eta_d
     # (ours, documented in frontends/snn.py) the DVS ensembles learn 10x slower than Table I
     assert math.isclose(f.dvs.eta_d, 0.1 * 3e-4)
+    # (ours) re-encoding of stored places is off by default and in the paper preset
+    assert f.reencode_drift == 0.0
+    assert FrontendConfig(preset="paper", reencode_drift=0.05).reencode_drift == 0.0
 
 
 # every setting of these components is a required argument: the values are the config's
@@ -57,6 +67,7 @@ NO_DEFAULTS = [
     (ObstacleMap.__init__, {"self"}),
     (IntensityProfileMatcher.__init__, {"self", "profile_fn"}),  # profile_fn: a strategy
     (GrayFrameSampler.__init__, {"self"}),
+    (ReencodingProposer.__init__, {"self", "encoder"}),  # encoder: the front-end
 ]
 
 

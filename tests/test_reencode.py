@@ -62,7 +62,7 @@ def _chunks(seconds: int, start_s: int = 0, period_seed: int | None = None):
             t_end_us=a + 1_000_000,
             events=ev,
             radar_frames=[RadarFrame(a + t, d) for t, d in frames],
-            imu=ImuSamples(np.zeros(0, dtype=np.int64), np.zeros((0, 3))),
+            imu=ImuSamples(a + np.arange(0, 1_000_000, 5_000, dtype=np.int64), np.zeros((200, 3))),
             ground_truth=np.zeros(0, dtype=POSE2_DTYPE),
         )
 
@@ -331,3 +331,21 @@ def test_config_keeps_reencoding_off_by_default_and_in_the_paper_preset() -> Non
         FrontendConfig(reencode_drift=0.05, reencode_span_s=0.05)
     with pytest.raises(ConfigError, match="reencode_drift"):
         FrontendConfig(reencode_drift=-1.0)
+
+
+@pytest.mark.parametrize("backend", ["gtsam", "ratslam"])
+def test_slam_hands_the_windows_to_the_reencoding_proposer(backend: str) -> None:
+    from fusion_slam.config import SlamConfig
+    from fusion_slam.frontends.proposals import LoopProposer
+    from fusion_slam.slam import Slam
+    from fusion_slam.types import SequenceMeta
+
+    meta = SequenceMeta(sensor_width=W, sensor_height=H)
+    plain = Slam(SlamConfig(backend=backend), meta, 50_000)
+    assert type(plain.proposer) is LoopProposer
+    slam = Slam(SlamConfig(backend=backend, frontend=_config()), meta, 50_000)
+    assert isinstance(slam.proposer, ReencodingProposer) and slam.proposer.encoder is slam.frontend
+    for chunk in _chunks(2):
+        slam.step(chunk)
+    assert len(slam.proposer) >= 1
+    assert slam.proposer.window_bytes > 0 and slam.proposer.last_code is not None
