@@ -22,7 +22,15 @@ config as shipped), ``paper`` (``frontend.preset: paper``), ``frozen`` (learning
 first 10 s: what a remedy that keeps learning competes with), ``consolN`` (per-atom consolidation
 ``consolidation_spikes = N`` in every ensemble; ``consol0`` switches it off), ``welford`` (the
 scaler weighs all codes equally instead of the exponential window), ``nM`` (M coding neurons per
-ensemble), ``patchesRxC`` (``dvs_patches = (R, C)``).
+ensemble), ``patchesRxC`` (``dvs_patches = (R, C)``), ``reencodeX`` (re-encoding of stored
+places, ``reencode_drift = X``; ``reencode`` alone is X = 0.01) and ``spanS`` (its stored input
+span ``reencode_span_s = S`` s).
+
+With re-encoding every 10 Hz code is a stored place of a ``ReencodingProposer`` run during the
+flight, and each code's similarities are those the proposer computed when the code arrived (the
+stored codes as last re-encoded, the query encoded by the same dictionaries); the AUC is then
+scored on these similarities. The figures add per sequence the number of re-encodings, their mean
+wall time (ms, all stored places at once) and the stored input per place (bytes).
 """
 
 from __future__ import annotations
@@ -41,8 +49,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit_json, print_table  # noqa: E402
 from place_recognition import (  # noqa: E402
     INPUT_POOL_PX,
-    InputTap,
-    _pool,
     evaluate,
     revisit_matrix,
     scaled_inputs,
@@ -50,6 +56,7 @@ from place_recognition import (  # noqa: E402
 from snn_speed import radar_period_us, sim_sequence  # noqa: E402
 
 from fusion_slam.config.frontend import FrontendConfig  # noqa: E402
+from fusion_slam.frontends.proposals import LoopProposer  # noqa: E402
 
 FROZEN_AFTER_S = 10.0
 
@@ -75,6 +82,10 @@ def option_config(name: str, seed: int) -> FrontendConfig:
             cfg = dataclasses.replace(cfg, scaling="welford")
         elif part.startswith("consol"):
             cfg = _both(cfg, consolidation_spikes=float(part[6:]))
+        elif part.startswith("reencode"):
+            cfg = dataclasses.replace(cfg, reencode_drift=float(part[8:] or 0.01))
+        elif part.startswith("span"):
+            cfg = dataclasses.replace(cfg, reencode_span_s=float(part[4:]))
         elif part.startswith("patches") and "x" in part:
             rows, cols = (int(v) for v in part[7:].split("x"))
             cfg = dataclasses.replace(cfg, dvs_patches=(rows, cols))
@@ -103,6 +114,55 @@ class WindowTap:
         return self.run_ensemble(indptr, indices, learning)
 
 
+class SimilarityRecorder:
+    """A :class:`ReencodingProposer` fed every code of the flight as it arrives (every code a
+    stored place); keeps each code's similarities with the codes stored before it, as the
+    proposer computed them then."""
+
+    def __init__(self, fe, cfg: FrontendConfig) -> None:
+        from fusion_slam.frontends.proposals import ReencodingProposer
+
+        self.proposer = ReencodingProposer(
+            encoder=fe,
+            reencode_drift=cfg.reencode_drift,
+            theta=cfg.theta_fusion,
+            exclude_recent_s=cfg.exclude_recent_s,
+            top_k=cfg.top_k,
+            sequence_length=1,
+            sequence_slopes=cfg.sequence_slopes,
+        )
+        self.rows: list[np.ndarray] = []
+
+    def add(self, code) -> None:
+        """Store ``code`` (a ``PlaceCode`` with its window) and keep its similarity row."""
+        i = len(self.rows)
+        self.proposer.add(i, code.t_us, code.code, propose=False, window=code.window)
+        row = self.proposer.similarities(self.proposer.last_code)[:i]
+        self.rows.append(row.astype(np.float32))
+
+    def matrix(self) -> np.ndarray:
+        """(n, n) float32: row i holds code i's similarities with codes 0 .. i-1."""
+        n = len(self.rows)
+        sims = np.zeros((n, n), dtype=np.float32)
+        for i, row in enumerate(self.rows):
+            sims[i, :i] = row
+        return sims
+
+
+class ReplayProposer(LoopProposer):
+    """A :class:`LoopProposer` whose 'codes' are indices into a recorded similarity matrix."""
+
+    def __init__(self, sims: np.ndarray, **settings) -> None:
+        super().__init__(**settings)
+        self.sims = sims
+
+    def _prepare(self, code: np.ndarray, dim: int) -> np.ndarray:
+        return code
+
+    def _scores(self, rows: np.ndarray, prepared: np.ndarray) -> np.ndarray:
+        return self.sims[int(prepared[0]), rows[:, 0].astype(np.int64)].astype(np.float64)
+
+
 def reencode(ensemble, window: tuple[np.ndarray, np.ndarray], bin_s: float) -> np.ndarray:
     """Coding rates (Hz) of ``window`` through a copy of ``ensemble`` started from rest."""
     spikes = ensemble.at_rest().run(window[0], window[1], learning=False)
@@ -112,6 +172,7 @@ def reencode(ensemble, window: tuple[np.ndarray, np.ndarray], bin_s: float) -> n
 def run_flight(path: Path, cfg: FrontendConfig, option: str, drift: dict | None = None) -> dict:
     """Codes (and optionally drift snapshots and the input reference) of one flight."""
     from fusion_slam.frontends.frontend import SnnFrontend
+    from fusion_slam.frontends.windows import InputWindows, raw_input_vector
     from fusion_slam.io.sequence import SequenceReader
 
     with SequenceReader(path) as reader:
@@ -119,10 +180,20 @@ def run_flight(path: Path, cfg: FrontendConfig, option: str, drift: dict | None 
         fe = SnnFrontend(
             cfg, "fusion", meta.sensor_width, meta.sensor_height, radar_period_us(reader)
         )
-        inputs = {n: InputTap(e, cfg.code_period_bins) for n, e in fe.ensembles.items()}
+        windows = InputWindows(
+            cfg,
+            sensor_width=meta.sensor_width,
+            sensor_height=meta.sensor_height,
+            radar_frame_period_us=radar_period_us(reader),
+            radar_to_body=np.asarray(meta.radar_to_body, dtype=np.float64),
+            points_window_s=0.5,
+            uses_dvs=True,
+        )
+        wins = []
         taps = {n: WindowTap(e) for n, e in fe.ensembles.items()}
         snaps: dict[str, tuple] = {}
         codes = []
+        recorder = SimilarityRecorder(fe, cfg) if cfg.reencode_drift > 0 else None
         started = time.perf_counter()
         for k, chunk in enumerate(reader.iter_chunks(1_000_000)):
             t_s = k + 1.0  # learning time after this chunk
@@ -131,7 +202,12 @@ def run_flight(path: Path, cfg: FrontendConfig, option: str, drift: dict | None 
                 tap.record = rec
                 if "frozen" in option.split("+") and t_s > FROZEN_AFTER_S:
                     tap.learning_override = False
-            codes.extend(fe.process(chunk))
+            wins.extend(windows.process(chunk))
+            new = fe.process(chunk)
+            codes.extend(new)
+            if recorder is not None:
+                for code in new:
+                    recorder.add(code)
             if drift is not None:
                 wanted = [("first", rec)] + [(f"{a:g}s", t_s == a) for a in drift["at_s"]]
                 for label, now in wanted:
@@ -144,16 +220,23 @@ def run_flight(path: Path, cfg: FrontendConfig, option: str, drift: dict | None 
         gt = reader.read_ground_truth()
     t_us = np.array([c.t_us for c in codes], dtype=np.int64)
     idx = np.clip(np.searchsorted(gt["t_us"], t_us, side="right") - 1, 0, gt.size - 1)
-    grid = (cfg.dvs_rows, cfg.dvs_cols)
-    raw = [_pool(inputs[n].rows(len(codes)), grid, INPUT_POOL_PX) for n in ("dvs+", "dvs-")]
-    raw.append(inputs["radar"].rows(len(codes)))
+    if [w.t_us for w in wins[: len(codes)]] != [int(t) for t in t_us]:
+        raise SystemExit("internal: code and input windows are not aligned")
     out = {
         "codes": np.array([c.code for c in codes]),
         "t_us": t_us,
         "poses": gt[idx],
-        "inputs": np.hstack(raw),
+        "inputs": np.array(
+            [raw_input_vector(w, "fusion", INPUT_POOL_PX) for w in wins[: len(codes)]]
+        ),
         "wall_s": wall,
     }
+    if recorder is not None:
+        p = recorder.proposer
+        out["sims"] = recorder.matrix()
+        out["reencodes"] = p.n_reencodes
+        out["reencode_ms"] = 1e3 * p.reencode_s / max(p.n_reencodes, 1)
+        out["bytes_per_place"] = p.window_bytes / max(len(p), 1)
     if drift is not None:
         out["drift"] = drift_figures(fe, taps, snaps, cfg)
     return out
@@ -204,7 +287,18 @@ def _cos(a: np.ndarray, b: np.ndarray) -> float:
 def auc_of(flight: dict, cfg: FrontendConfig) -> tuple[float, float]:
     """(fusion-code AUC, raw-input AUC) with place_recognition's ground truth."""
     truth = revisit_matrix(flight["t_us"], flight["poses"], cfg.exclude_recent_s)
-    code_auc = evaluate(flight["codes"], flight["t_us"], truth, cfg, cfg.theta_fusion)["auc"]
+    if "sims" in flight:  # re-encoding: the similarities the proposer computed on line
+
+        def replay(theta: float, top_k: int) -> ReplayProposer:
+            return ReplayProposer(
+                flight["sims"], theta=theta, top_k=top_k, exclude_recent_s=cfg.exclude_recent_s
+            )
+
+        index = np.arange(flight["sims"].shape[0], dtype=np.float64)[:, None]
+        code_auc = evaluate(index, flight["t_us"], truth, cfg, cfg.theta_fusion, 1, None, replay)
+        code_auc = code_auc["auc"]
+    else:
+        code_auc = evaluate(flight["codes"], flight["t_us"], truth, cfg, cfg.theta_fusion)["auc"]
     raw = scaled_inputs(flight["inputs"], cfg)
     input_auc = evaluate(raw, flight["t_us"], truth, cfg, cfg.theta_fusion)["auc"]
     return code_auc, input_auc
@@ -243,6 +337,9 @@ def main() -> None:
                 figures[f"{option}_{seq}_fusion_auc"] = auc[option][seq]
                 figures[f"{seq}_input_fusion_auc"] = input_auc[seq]
                 figures[f"{option}_{seq}_frontend_wall_s"] = flight["wall_s"]
+                for key in ("reencodes", "reencode_ms", "bytes_per_place"):
+                    if key in flight:
+                        figures[f"{option}_{seq}_{key}"] = flight[key]
             done = {k: v for k, v in figures.items() if k.startswith(f"{option}_")}
             print(f"# {seq} {option}: {json.dumps(done)}", file=sys.stderr, flush=True)
     auc_rows = []
