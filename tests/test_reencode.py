@@ -140,19 +140,23 @@ def _naive_encode(indptr, indices, k_bins, count_from, phi, w, decay_m, threshol
     return counts
 
 
-def _random_windows(rng, n_inputs: int, n_win: int, k_bins: int, rate: float):
+def _random_windows(rng, n_inputs: int, n_win: int, k_bins: int, rate: float, hold: int = 1):
+    """Random spike lists; with ``hold`` > 1 each bin's set repeats ``hold`` times (a held
+    radar image)."""
     lists = [np.flatnonzero(rng.random(n_inputs) < rate) for _ in range(n_win * k_bins)]
+    lists = [lists[k - k % hold] for k in range(len(lists))]
     indptr = np.concatenate([[0], np.cumsum([a.size for a in lists])]).astype(np.int64)
     return indptr, np.concatenate(lists).astype(np.int64)
 
 
-def test_kernel_matches_numpy_twin_and_the_ensemble_run() -> None:
+@pytest.mark.parametrize("hold", [1, 7])
+def test_kernel_matches_numpy_twin_and_the_ensemble_run(hold: int) -> None:
     rng = np.random.default_rng(3)
     cfg = EnsembleConfig(n_coding=24, threshold=0.05, tau_m_s=0.02)
     ens = SnnEnsemble(60, cfg, 0.005, seed=1)
     ens.run(*_random_windows(rng, 60, 1, 300, 0.1))  # learn: a dictionary that is not the initial
     n_win, k_bins, count_from = 12, 90, 70  # 1,080 steps
-    indptr, indices = _random_windows(rng, 60, n_win, k_bins, 0.12)
+    indptr, indices = _random_windows(rng, 60, n_win, k_bins, 0.12, hold)
     got = np.zeros((n_win, 24), dtype=np.int64)
     _encode_windows(
         indptr,

@@ -256,6 +256,8 @@ def _encode_windows(
     (P, M) int64 receives coding neuron i's spikes in steps ``count_from ..`` of window p. With
     learning off the error neurons do not reach the coding neurons, so only the coding neurons
     are simulated, in ``_run_ensemble``'s order of operations (the same spikes, bit for bit).
+    A bin whose active inputs are those of the bin before (a held radar image) re-uses its
+    feed-forward drive ``Phi^T s``.
     """
     n_win = counts.shape[0]
     m = phi.shape[1]
@@ -272,15 +274,25 @@ def _encode_windows(
             counts[p, i] = 0
         for kk in range(bins_per_window):
             k = p * bins_per_window + kk
-            for i in range(m):
-                b[i] = 0.0
-                j_c[i] = 0.0
-            for a in range(indptr[k], indptr[k + 1]):
-                n = indices[a]
+            lo = indptr[k]
+            hi = indptr[k + 1]
+            same = kk > 0 and hi - lo == lo - indptr[k - 1]
+            if same:
+                for a in range(lo, hi):
+                    if indices[a] != indices[a - (hi - lo)]:
+                        same = False
+                        break
+            if not same:
                 for i in range(m):
-                    b[i] += phi[n, i]
+                    b[i] = 0.0
+                for a in range(lo, hi):
+                    n = indices[a]
+                    for i in range(m):
+                        b[i] += phi[n, i]
+                for i in range(m):
+                    b[i] *= sc
             for i in range(m):
-                b[i] *= sc
+                j_c[i] = 0.0
             for jj in range(m):
                 if c_prev[jj]:
                     for i in range(m):
