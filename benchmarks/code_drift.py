@@ -24,7 +24,8 @@ first 10 s: what a remedy that keeps learning competes with), ``consolN`` (per-a
 scaler weighs all codes equally instead of the exponential window), ``nM`` (M coding neurons per
 ensemble), ``patchesRxC`` (``dvs_patches = (R, C)``), ``reencodeX`` (re-encoding of stored
 places, ``reencode_drift = X``; ``reencode`` alone is X = 0.01) and ``spanS`` (its stored input
-span ``reencode_span_s = S`` s).
+span ``reencode_span_s = S`` s), ``rewma`` (the window codes scaled with an exponential window,
+``reencode_scaling: ewma``, instead of Welford).
 
 With re-encoding every 10 Hz code is a stored place of a ``ReencodingProposer`` run during the
 flight, and each code's similarities are those the proposer computed when the code arrived (the
@@ -84,6 +85,8 @@ def option_config(name: str, seed: int) -> FrontendConfig:
             cfg = _both(cfg, consolidation_spikes=float(part[6:]))
         elif part.startswith("reencode"):
             cfg = dataclasses.replace(cfg, reencode_drift=float(part[8:] or 0.01))
+        elif part == "rewma":
+            cfg = dataclasses.replace(cfg, reencode_scaling="ewma")
         elif part.startswith("span"):
             cfg = dataclasses.replace(cfg, reencode_span_s=float(part[4:]))
         elif part.startswith("patches") and "x" in part:

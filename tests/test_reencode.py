@@ -114,7 +114,7 @@ def _fresh_codes(fe: SnnFrontend, windows: list[CodeWindow]) -> np.ndarray:
             spikes = fe.ensembles[name].at_rest().run(indptr, win.indices[e], learning=False)
             parts.append(spikes[-cfg.window_bins :].sum(axis=0) / cfg.average_window_s)
         rows.append(np.concatenate(parts))
-    return fe.scaler.transform(np.array(rows)) * fe._block_weights
+    return fe.window_scaler.transform(np.array(rows)) * fe._block_weights
 
 
 # -- the kernel ------------------------------------------------------------------------------------

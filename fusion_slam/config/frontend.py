@@ -178,8 +178,12 @@ class FrontendConfig:
     # stored code is encoded again once any ensemble's [Phi, W] has moved by more than
     # reencode_drift (relative Frobenius norm) since the stored codes were last encoded.
     # 0 (default) is off: the proposer keeps the live codes as they were when stored.
+    # The window codes have their own on-line scaler, "welford" (all codes weighed equally) by
+    # default: re-encoding already follows the dictionary, and an exponential window would
+    # re-scale every old place with the statistics of the last few seconds' places.
     reencode_drift: float = 0.0
     reencode_span_s: float = 0.5
+    reencode_scaling: str = "welford"
     seed: int = 0
     # "ours": the fields as set; "paper": the paper's network and codes whatever the fields say
     # (Table I in both ensembles, DVS eta_d 3e-4 included; no consolidation; 64 coding neurons;
@@ -215,6 +219,10 @@ class FrontendConfig:
         )
         if self.scaling not in SCALINGS:
             raise ConfigError(f"frontend.scaling must be one of {SCALINGS}, got '{self.scaling}'")
+        if self.reencode_scaling not in SCALINGS:
+            raise ConfigError(
+                f"frontend.reencode_scaling must be one of {SCALINGS}, got '{self.reencode_scaling}'"
+            )
         if not 0.0 < self.scaling_ewma_alpha <= 1.0:
             raise ConfigError(
                 f"frontend.scaling_ewma_alpha must be in (0, 1], got {self.scaling_ewma_alpha}"

@@ -26,9 +26,16 @@ as per-bin spike counts and active input indices (uint16 when the ensemble has a
 inputs). :meth:`SnnFrontend.encode_windows` turns windows into codes with the current
 dictionaries: each ensemble is run over the whole span from rest with learning off (the
 ensembles' own state is untouched), its coding spikes in the last ``average_window_s`` are the
-rates, which are scaled with the current on-line scaler (without updating it) and weighted like
-the live codes. The warm-up lets the slow radar neurons (tau 0.17 s) settle, so the code is close
-to the live one. The proposer (``frontends.proposals.ReencodingProposer``) uses these codes.
+rates. They are standard scaled by a second on-line scaler (``window_scaler``: method
+``reencode_scaling``, Welford by default, the live scaler's alpha and eps) that every code's
+window updates as it is produced, encoded by the dictionaries of that moment, so its statistics
+are those of window codes (from rest, a warm-up short of the live network's whole history) and not
+of the live codes; then weighted like the live codes. Measured (``benchmarks/code_drift.py``,
+seq1, seed 0): with an exponential window for the window codes re-encoding lowers seq1's AUC
+(0.625 -> 0.589: every old place re-scaled by the last seconds' statistics), with Welford it
+does not (0.629). The
+warm-up lets the slow radar neurons (tau 0.17 s) settle. The proposer
+(``frontends.proposals.ReencodingProposer``) uses these codes.
 """
 
 from __future__ import annotations
@@ -170,6 +177,9 @@ class SnnFrontend:
         self._warned_outside = False
         # re-encodable codes: the last reencode_span_bins bins of input, per ensemble
         self.records_windows = config.reencode_drift > 0
+        self.window_scaler = OnlineScaler(
+            self._code_size, config.reencode_scaling, config.scaling_ewma_alpha, config.scaling_eps
+        )
         self._tail = {name: (np.zeros(0, np.int64), np.zeros(0, np.int64)) for name in self.names}
         self._index_dtype = {
             name: np.uint16 if self.ensembles[name].n_inputs <= 65535 else np.uint32
@@ -254,6 +264,9 @@ class SnnFrontend:
         self._bins_done += n_bins
         samples = self.averager.push(counts)
         windows = self._windows(inputs, bins_before, [b for b, _ in samples])
+        if self.records_windows and windows:
+            for rates in self._window_rates(windows):
+                self.window_scaler.update(rates)
         out = []
         for (bins_seen, rates), window in zip(samples, windows):
             t_us = self._t0 + bins_seen * cfg.bin_us
@@ -288,8 +301,13 @@ class SnnFrontend:
         return [CodeWindow(tuple(c), tuple(i)) for c, i in per_code]
 
     def encode_windows(self, windows: list[CodeWindow]) -> np.ndarray:
-        """Scaled codes (P, code_size) of ``windows`` with the current dictionaries and scaler
-        (see the module docstring); nothing of the front-end's state changes."""
+        """Scaled codes (P, code_size) of ``windows`` with the current dictionaries and window
+        scaler (see the module docstring); nothing of the front-end's state changes."""
+        rates = self._window_rates(windows)
+        return self.window_scaler.transform(rates) * self._block_weights
+
+    def _window_rates(self, windows: list[CodeWindow]) -> np.ndarray:
+        """Coding rates (P, code_size), Hz, of ``windows`` encoded from rest, learning off."""
         span = self.config.reencode_span_bins
         count_from = span - self.config.window_bins
         if not windows:
@@ -303,8 +321,7 @@ class SnnFrontend:
             np.cumsum(bin_counts, out=indptr[1:])
             indices = np.concatenate([w.indices[e] for w in windows])
             blocks.append(self.ensembles[name].encode_windows(indptr, indices, span, count_from))
-        rates = np.concatenate(blocks, axis=1) / self.config.average_window_s
-        return self.scaler.transform(rates) * self._block_weights
+        return np.concatenate(blocks, axis=1) / self.config.average_window_s
 
     def dictionary_state(self) -> list[np.ndarray]:
         """Copies of every ensemble's ``[Phi, W]`` (what :meth:`encode_windows` depends on)."""

@@ -23,7 +23,7 @@ thresholds that mean. The proposer keeps the similarity rows of the last ``L - 1
 stored place's input window (``frontends.frontend.CodeWindow``: the input spikes of the last
 ``reencode_span_s``, a fixed span, so a place's memory does not grow with the flight) next to its
 code. Query and stored codes are the windows encoded from rest with learning off by the current
-dictionaries and scaled by the current on-line scaler (the front-end's ``encode_windows``), so a
+dictionaries and scaled by the current on-line window scaler (the front-end's ``encode_windows``), so a
 place and its revisit are coded by the same function. Before each new code the proposer measures
 how far the dictionaries have moved since the stored codes were last encoded,
 ``sqrt(sum ||A - A_ref||_F^2 / sum ||A_ref||_F^2)`` over every ensemble's Phi and W (the largest
