@@ -206,8 +206,27 @@ def test_patch_ensembles_encode_like_their_run() -> None:
 # -- the front-end's windows -----------------------------------------------------------------------
 def test_windows_hold_the_span_of_input_whatever_the_chunking() -> None:
     cfg = _config()
-    whole = _process(SnnFrontend(cfg, "fusion", W, H, 50_000), _chunks(2))
+    fe = SnnFrontend(cfg, "fusion", W, H, 50_000)
+    whole = _process(fe, _chunks(2))
     assert len(whole) == 20
+    # every code's window updates the window codes' scaler (Welford: the mean of all of them,
+    # each encoded by the dictionaries of its time: frozen here, so the last ones)
+    assert fe.window_scaler.method == "welford" and fe.window_scaler.count == 20
+    frozen = SnnFrontend(
+        dataclasses.replace(
+            cfg,
+            dvs=dataclasses.replace(cfg.dvs, learning=False),
+            radar=dataclasses.replace(cfg.radar, learning=False),
+        ),
+        "fusion",
+        W,
+        H,
+        50_000,
+    )
+    codes = _process(frozen, _chunks(2))
+    rates = frozen._window_rates([c.window for c in codes])
+    assert rates.sum() > 0
+    np.testing.assert_allclose(frozen.window_scaler.mean, rates.mean(axis=0), atol=1e-9)
     span = cfg.reencode_span_bins
     for code in whole:
         assert all(c.size == span and c.dtype == np.uint16 for c in code.window.bin_counts)
