@@ -46,8 +46,9 @@ def test_frontend_defaults_are_the_papers_table_i() -> None:
     assert f.radar.eta_d == 3e-4  # eta_d
     # (ours, documented in frontends/snn.py) the DVS ensembles learn 10x slower than Table I
     assert math.isclose(f.dvs.eta_d, 0.1 * 3e-4)
-    # (ours) re-encoding of stored places is off by default and in the paper preset
-    assert f.reencode_drift == 0.0
+    # (ours) re-encoding of stored places: on by default (benchmarks/code_drift.py), off in the
+    # paper preset
+    assert f.reencode_drift == 0.05
     assert FrontendConfig(preset="paper", reencode_drift=0.05).reencode_drift == 0.0
 
 

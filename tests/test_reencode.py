@@ -256,8 +256,10 @@ def test_windows_hold_the_span_of_input_whatever_the_chunking() -> None:
             (*a.window.bin_counts, *a.window.indices), (*b.window.bin_counts, *b.window.indices)
         ):
             np.testing.assert_array_equal(x, y)
-    # off by default: no windows, and no cost
-    off = _process(SnnFrontend(FrontendConfig(), "fusion", W, H, 50_000), _chunks(1))
+    # off (the paper preset): no windows, and no cost
+    off = _process(
+        SnnFrontend(FrontendConfig(reencode_drift=0.0), "fusion", W, H, 50_000), _chunks(1)
+    )
     assert all(c.window is None for c in off)
 
 
@@ -347,8 +349,9 @@ def test_the_proposer_needs_windows_and_a_threshold() -> None:
         _proposer(fe, 0.1).add(0, code.t_us, code.code)
 
 
-def test_config_keeps_reencoding_off_by_default_and_in_the_paper_preset() -> None:
-    assert FrontendConfig().reencode_drift == 0.0
+def test_config_turns_reencoding_on_by_default_and_off_in_the_paper_preset() -> None:
+    assert FrontendConfig().reencode_drift == 0.05
+    assert FrontendConfig().reencode_scaling == "welford"
     assert FrontendConfig(preset="paper", reencode_drift=0.05).reencode_drift == 0.0
     with pytest.raises(ConfigError, match="reencode_span_s"):
         FrontendConfig(reencode_drift=0.05, reencode_span_s=0.05)
@@ -364,7 +367,8 @@ def test_slam_hands_the_windows_to_the_reencoding_proposer(backend: str) -> None
     from fusion_slam.types import SequenceMeta
 
     meta = SequenceMeta(sensor_width=W, sensor_height=H)
-    plain = Slam(SlamConfig(backend=backend), meta, 50_000)
+    off = FrontendConfig(reencode_drift=0.0)
+    plain = Slam(SlamConfig(backend=backend, frontend=off), meta, 50_000)
     assert type(plain.proposer) is LoopProposer
     slam = Slam(SlamConfig(backend=backend, frontend=_config()), meta, 50_000)
     assert isinstance(slam.proposer, ReencodingProposer) and slam.proposer.encoder is slam.frontend
