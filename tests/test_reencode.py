@@ -353,8 +353,9 @@ def test_config_turns_reencoding_on_by_default_and_off_in_the_paper_preset() -> 
     assert FrontendConfig().reencode_drift == 0.05
     assert FrontendConfig().reencode_scaling == "welford"
     assert FrontendConfig(preset="paper", reencode_drift=0.05).reencode_drift == 0.0
-    with pytest.raises(ConfigError, match="reencode_span_s"):
-        FrontendConfig(reencode_drift=0.05, reencode_span_s=0.05)
+    # the span holds at least the code window
+    assert FrontendConfig(reencode_span_s=0.05).reencode_span_bins == 20
+    assert FrontendConfig(reencode_span_s=0.3).reencode_span_bins == 60
     with pytest.raises(ConfigError, match="reencode_drift"):
         FrontendConfig(reencode_drift=-1.0)
 

@@ -255,12 +255,6 @@ class FrontendConfig:
                 raise ConfigError(
                     f"frontend.{name} must span a whole number (>= 1) of bin_us={self.bin_us} bins"
                 )
-        if self.reencode_span_bins < self.window_bins:
-            raise ConfigError(
-                f"frontend.reencode_span_s = {self.reencode_span_s:g} s must be at least "
-                f"average_window_s = {self.average_window_s:g} s (it holds the code window)"
-            )
-
         self._check_memory()
 
     def memory_bytes(self) -> dict[str, int]:
@@ -302,8 +296,9 @@ class FrontendConfig:
 
     @property
     def reencode_span_bins(self) -> int:
-        """Bins of input a re-encodable place keeps (``reencode_span_s``)."""
-        return int(round(self.reencode_span_s * 1e6 / self.bin_us))
+        """Bins of input a re-encodable place keeps: ``reencode_span_s``, at least the code
+        window ``average_window_s``."""
+        return max(int(round(self.reencode_span_s * 1e6 / self.bin_us)), self.window_bins)
 
     @property
     def code_period_bins(self) -> int:
