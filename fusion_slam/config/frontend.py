@@ -130,6 +130,7 @@ def _paper_fields(config: FrontendConfig) -> dict:
         "scaling": "welford",
         "fusion_dvs_weight": 1.0,
         "sequence_length": 1,
+        "reencode_drift": 0.0,
     }
 
 
@@ -170,6 +171,21 @@ class FrontendConfig:
     # 1 (default) is the paper's single-code matching.
     sequence_length: int = 1
     sequence_slopes: tuple[float, ...] = (0.8, 1.0, 1.25)
+    # (ours) re-encoding of stored places (frontends.proposals.ReencodingProposer): each stored
+    # place keeps its input spikes of the last reencode_span_s (the code window and a warm-up
+    # before it, so a place's memory does not grow with the flight); the proposer's codes are
+    # these inputs encoded from rest with learning off by the current dictionaries, and every
+    # stored code is encoded again once any ensemble's [Phi, W] has moved by more than
+    # reencode_drift (relative Frobenius norm) since the stored codes were last encoded.
+    # 0 is off: the proposer keeps the live codes as they were when stored. 0.05 (default)
+    # measured with benchmarks/code_drift.py (seed 0, fusion-code AUC off -> on): seq1 0.625 ->
+    # 0.629, seq2 0.0044 -> 0.058, seq3 0.194 -> 0.272.
+    # The window codes have their own on-line scaler, "welford" (all codes weighed equally) by
+    # default: re-encoding already follows the dictionary, and an exponential window would
+    # re-scale every old place with the statistics of the last few seconds' places.
+    reencode_drift: float = 0.05
+    reencode_span_s: float = 0.5
+    reencode_scaling: str = "welford"
     seed: int = 0
     # "ours": the fields as set; "paper": the paper's network and codes whatever the fields say
     # (Table I in both ensembles, DVS eta_d 3e-4 included; no consolidation; 64 coding neurons;
@@ -200,9 +216,15 @@ class FrontendConfig:
             scaling_eps=self.scaling_eps,
             fusion_dvs_weight=self.fusion_dvs_weight,
         )
-        require_non_negative("frontend", exclude_recent_s=self.exclude_recent_s)
+        require_non_negative(
+            "frontend", exclude_recent_s=self.exclude_recent_s, reencode_drift=self.reencode_drift
+        )
         if self.scaling not in SCALINGS:
             raise ConfigError(f"frontend.scaling must be one of {SCALINGS}, got '{self.scaling}'")
+        if self.reencode_scaling not in SCALINGS:
+            raise ConfigError(
+                f"frontend.reencode_scaling must be one of {SCALINGS}, got '{self.reencode_scaling}'"
+            )
         if not 0.0 < self.scaling_ewma_alpha <= 1.0:
             raise ConfigError(
                 f"frontend.scaling_ewma_alpha must be in (0, 1], got {self.scaling_ewma_alpha}"
@@ -226,13 +248,13 @@ class FrontendConfig:
         for name, span_us in (
             ("average_window_s", self.average_window_s * 1e6),
             ("code_rate_hz", 1e6 / self.code_rate_hz),
+            ("reencode_span_s", self.reencode_span_s * 1e6),
         ):
             steps = span_us / self.bin_us
             if round(steps) < 1 or abs(steps - round(steps)) > 1e-6:
                 raise ConfigError(
                     f"frontend.{name} must span a whole number (>= 1) of bin_us={self.bin_us} bins"
                 )
-
         self._check_memory()
 
     def memory_bytes(self) -> dict[str, int]:
@@ -271,6 +293,12 @@ class FrontendConfig:
     def window_bins(self) -> int:
         """Bins in the averaging window ``average_window_s``."""
         return int(round(self.average_window_s * 1e6 / self.bin_us))
+
+    @property
+    def reencode_span_bins(self) -> int:
+        """Bins of input a re-encodable place keeps: ``reencode_span_s``, at least the code
+        window ``average_window_s``."""
+        return max(int(round(self.reencode_span_s * 1e6 / self.bin_us)), self.window_bins)
 
     @property
     def code_period_bins(self) -> int:
