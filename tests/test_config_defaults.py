@@ -48,7 +48,7 @@ def test_frontend_defaults_are_the_papers_table_i() -> None:
     assert math.isclose(f.dvs.eta_d, 0.1 * 3e-4)
     # (ours) re-encoding of stored places: on by default (benchmarks/code_drift.py), off in the
     # paper preset
-    assert f.reencode_drift == 0.05
+    assert f.reencode_drift == 0.0
     assert FrontendConfig(preset="paper", reencode_drift=0.05).reencode_drift == 0.0
 
 

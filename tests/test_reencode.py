@@ -349,8 +349,8 @@ def test_the_proposer_needs_windows_and_a_threshold() -> None:
         _proposer(fe, 0.1).add(0, code.t_us, code.code)
 
 
-def test_config_turns_reencoding_on_by_default_and_off_in_the_paper_preset() -> None:
-    assert FrontendConfig().reencode_drift == 0.05
+def test_config_reencoding_is_off_by_default_and_in_the_paper_preset() -> None:
+    assert FrontendConfig().reencode_drift == 0.0
     assert FrontendConfig().reencode_scaling == "welford"
     assert FrontendConfig(preset="paper", reencode_drift=0.05).reencode_drift == 0.0
     # the span holds at least the code window

@@ -177,13 +177,15 @@ class FrontendConfig:
     # these inputs encoded from rest with learning off by the current dictionaries, and every
     # stored code is encoded again once any ensemble's [Phi, W] has moved by more than
     # reencode_drift (relative Frobenius norm) since the stored codes were last encoded.
-    # 0 is off: the proposer keeps the live codes as they were when stored. 0.05 (default)
+    # 0 (default) is off: the proposer keeps the live codes as they were when stored. 0.05
     # measured with benchmarks/code_drift.py (seed 0, fusion-code AUC off -> on): seq1 0.625 ->
-    # 0.629, seq2 0.0044 -> 0.058, seq3 0.194 -> 0.272.
+    # 0.629, seq2 0.0044 -> 0.058, seq3 0.194 -> 0.272; but end to end (fusion / gtsam, seed 0)
+    # MAE_L seq1 0.026 -> 0.035 m, seq2 0.108 -> 0.125 m (seq3 0.121 -> 0.099 m) at 2/3 of the
+    # real-time factor, and each re-encoding covers every stored place: off until it pays.
     # The window codes have their own on-line scaler, "welford" (all codes weighed equally) by
     # default: re-encoding already follows the dictionary, and an exponential window would
     # re-scale every old place with the statistics of the last few seconds' places.
-    reencode_drift: float = 0.05
+    reencode_drift: float = 0.0
     reencode_span_s: float = 0.5
     reencode_scaling: str = "welford"
     seed: int = 0
