@@ -84,14 +84,14 @@ def test_recall_counts_true_closures_and_true_reuses(tmp_path):
 
 def test_one_short_flight_through_the_measurement(tmp_path, monkeypatch):
     monkeypatch.setattr(gen, "CACHE", tmp_path / "cache")
-    flight = gen.Flight("eval", "office", "loop", 2, 4.0)
+    flight = gen.Flight("eval", "office", "loop", 2, 8.0)  # 2 s at rest, then the flight
     rows = gen.measure_flight(flight, ("gtsam",), str(tmp_path / "runs"))
     assert len(rows) == 1
     row = rows[0]
     assert RUN_KEYS <= set(row)
     assert (row["world"], row["pattern"], row["seed"], row["set"], row["backend"]) == (
         "office", "loop", 2, "eval", "gtsam")  # fmt: skip
-    assert row["duration_s"] == pytest.approx(4.0, abs=0.2)
+    assert row["duration_s"] == pytest.approx(8.0, abs=0.2)
     assert row["mae_l_m"] > 0 and row["odometry_mae_l_m"] > 0
     assert row["ratio"] == pytest.approx(row["mae_l_m"] / row["odometry_mae_l_m"])
     assert row["realtime_factor"] > 0 and row["loop_closures_false"] == 0
