@@ -397,19 +397,16 @@ class PatchEnsembles:
         """Advance every patch ``len(indptr) - 1`` bins; the coding spikes (bins, n_coding)."""
         indptr = np.asarray(indptr, dtype=np.int64)
         indices = np.asarray(indices, dtype=np.int64)
-        n_bins = indptr.shape[0] - 1
         if indices.size and (indices.min() < 0 or indices.max() >= self.n_inputs):
             raise FrontendError(
                 f"ensemble '{self.name}': input index out of range for n_inputs={self.n_inputs}"
             )
-        bins = np.repeat(np.arange(max(n_bins, 0)), np.diff(indptr))
-        patch = self._patch_of[indices]
-        local = self._local_of[indices]
-        out = []
-        for p, ens in enumerate(self.patches):
-            mine = patch == p
-            sub_ptr = np.searchsorted(bins[mine], np.arange(n_bins + 1), side="left")
-            out.append(ens.run(sub_ptr, local[mine], learning))
+        out = [
+            ens.run(sub_ptr, local, learning)
+            for ens, (sub_ptr, local) in zip(
+                self.patches, self._split(indptr, indices), strict=True
+            )
+        ]
         return np.concatenate(out, axis=1)
 
     def encode_windows(
@@ -418,20 +415,33 @@ class PatchEnsembles:
         """:meth:`SnnEnsemble.encode_windows` of every patch, concatenated as in :meth:`run`."""
         indptr = np.asarray(indptr, dtype=np.int64)
         indices = np.asarray(indices)
-        n_bins = indptr.shape[0] - 1
         if indices.size and int(indices.max()) >= self.n_inputs:
             raise FrontendError(
                 f"ensemble '{self.name}': input index out of range for n_inputs={self.n_inputs}"
             )
+        out = [
+            ens.encode_windows(sub_ptr, local, bins_per_window, count_from)
+            for ens, (sub_ptr, local) in zip(
+                self.patches, self._split(indptr, indices), strict=True
+            )
+        ]
+        return np.concatenate(out, axis=1)
+
+    def _split(
+        self, indptr: np.ndarray, indices: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per patch: the bin pointers (n_bins + 1,) and patch-local input indices of the
+        spikes ``indptr`` / ``indices`` (CSR over bins) that fall in that patch."""
+        n_bins = indptr.shape[0] - 1
         bins = np.repeat(np.arange(max(n_bins, 0)), np.diff(indptr))
         patch = self._patch_of[indices]
         local = self._local_of[indices]
         out = []
-        for p, ens in enumerate(self.patches):
+        for p in range(len(self.patches)):
             mine = patch == p
             sub_ptr = np.searchsorted(bins[mine], np.arange(n_bins + 1), side="left")
-            out.append(ens.encode_windows(sub_ptr, local[mine], bins_per_window, count_from))
-        return np.concatenate(out, axis=1)
+            out.append((sub_ptr, local[mine]))
+        return out
 
     def dictionary_state(self) -> list[np.ndarray]:
         """``[Phi, W]`` of every patch."""
