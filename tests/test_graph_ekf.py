@@ -11,7 +11,7 @@ import pytest
 from naive_ekf import propagate_numpy
 from scipy.stats import chi2
 
-from fusion_slam.config import OdometryConfig
+from fusion_slam.config import ConfigError, OdometryConfig
 from fusion_slam.graph.ekf import (
     OdometryError,
     RadarGyroEkf,
@@ -524,3 +524,9 @@ def test_rate_steadiness_chi2_is_chi2_at_rest_and_large_for_a_wander():
     stat, dof = rate_steadiness_chi2(_blocks(0.01 + wander + rng.normal(0, 0.005, (n, 3)), 50))
     assert stat > 5 * chi2.ppf(0.999, dof)
     assert rate_steadiness_chi2(_blocks(rng.normal(0, 1, (100, 1)), 50)) == (0.0, 0)
+
+
+def test_static_steady_quantile_must_be_a_probability():
+    for bad in (0.0, 1.0, 1.5):
+        with pytest.raises(ConfigError, match="static_steady_quantile"):
+            OdometryConfig(static_steady_quantile=bad)

@@ -59,6 +59,9 @@ class OdometryConfig:
     # not the warm-up drift still to come, which the radar cannot observe either: TCO x heating,
     # 0.015-0.05 deg/s/K (BMI088, ICM-20948 datasheets) x ~10 K = 0.15-0.5 deg/s; 0.29 deg/s
     static_residual_bias_sigma_rad_s: float = 0.005
+    # chi-square quantile of the static window's rate-steadiness test (graph/ekf.py): above it
+    # the gyro rate wanders (a hover), below it the window is white noise about a bias
+    static_steady_quantile: float = 0.999
 
     def __post_init__(self) -> None:
         if self.velocity_estimator not in VELOCITY_ESTIMATORS:
@@ -99,6 +102,11 @@ class OdometryConfig:
             static_residual_bias_sigma_rad_s=self.static_residual_bias_sigma_rad_s,
             vertical_speed_sigma_m_s=self.vertical_speed_sigma_m_s,
         )
+        if not 0.0 < self.static_steady_quantile < 1.0:
+            raise ConfigError(
+                "odometry.static_steady_quantile must be in (0, 1), "
+                f"got {self.static_steady_quantile}"
+            )
         if not 0.0 <= self.min_inlier_ratio <= 1.0:
             raise ConfigError(
                 f"odometry.min_inlier_ratio must be in [0, 1], got {self.min_inlier_ratio}"

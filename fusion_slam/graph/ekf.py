@@ -48,8 +48,8 @@ zero under the fit's own covariance) from the start, the gyro is averaged; after
 ``static_max_rate_rad_s`` (3 x a MEMS gyro's turn-on offset: a yaw, not a bias), or the gyro
 varies more than 3x its white noise, or its rate is not steady on any axis it is given: the
 means of the window's gyro chunks scatter more than their own white noise allows
-(:func:`rate_steadiness_chi2` above its 0.999 chi-square quantile; hovering, the yaw wanders
-and gusts roll and pitch the body, by far more than this). A body that
+(:func:`rate_steadiness_chi2` above its ``static_steady_quantile`` chi-square quantile, 0.999;
+hovering, the yaw wanders and gusts roll and pitch the body, by far more than this). A body that
 starts in motion (every warehouse preset hovers from its first frame) keeps the prior bias.
 The radar cannot see a steady yaw in place (static points keep zero Doppler): a platform that
 starts yawing steadily below ``static_max_rate_rad_s`` would take that rate for a bias. With
@@ -79,9 +79,6 @@ log = logging.getLogger(__name__)
 DIM_X = 7
 IX, IY, IYAW, IVF, IVL, IBIAS, IMIS = range(DIM_X)
 _COV_FLOOR = 1e-12  # added to the diagonal of a keyframe covariance (m^2, rad^2)
-
-
-_STEADY_QUANTILE = 0.999  # chi-square quantile of the static window's rate-steadiness test
 
 
 def rate_steadiness_chi2(blocks: list[tuple[int, np.ndarray, np.ndarray]]) -> tuple[float, int]:
@@ -530,7 +527,7 @@ class RadarGyroEkf(ExtendedKalmanFilter):
         # A resting gyro's rate is steady: its block means scatter as its own white noise says
         # (a slow yaw wander or a gust's roll passes the std test, not this one)
         stat, dof = rate_steadiness_chi2(self._static_blocks)
-        if dof and stat > float(chi2.ppf(_STEADY_QUANTILE, dof)):
+        if dof and stat > float(chi2.ppf(c.static_steady_quantile, dof)):
             log.info("static window gyro rate unsteady (chi2 %.0f, %d dof): moving", stat, dof)
             return
         var = c.gyro_noise_rad_s_sqrt_hz**2 / self._static_time_s
