@@ -295,15 +295,14 @@ class Slam:
         reused = not self.backend.keeps_keyframe(node)  # a re-used place: mapped already
         keep = slice(0, 0) if reused else slice(None)
         self.obstacle_map.add_node(node, points[keep], t_us=t_pts[keep], doppler_m_s=doppler[keep])
+        extra = {} if window is None else {"window": window}  # the re-encoding proposer's
         if self.backend.uses_proposals:
             # a re-used keyframe still proposes (its place may meet another aisle's heading)
-            extra = {} if window is None else {"window": window}  # re-encoding proposer
             proposals = self.proposer.add(node, t_us, code, store=not reused, **extra)
             if proposals:
                 self.backend.add_proposals(proposals)
         elif not self.config.modality.is_frame_based:
             # RatSLAM matches views itself; keep the codes for the plots
-            extra = {} if window is None else {"window": window}
             self.proposer.add(node, t_us, code, propose=False, **extra)
         self.backend_time_s += time.perf_counter() - started
         self._hand_off(result)

@@ -51,7 +51,8 @@ class VelocityMeasurement:
     z up; z is 0 unless fitted in 3D). ``velocity_body_m_s`` (2,): the body origin's velocity in
     the body frame (x forward, y left), lever arm removed. ``cov_body`` (2, 2) and ``cov_radar``
     (3, 3) in (m/s)^2, with the ``velocity_sigma_floor_m_s`` added; ``fit_cov_body`` (2, 2): the
-    fit's own covariance without it (what the Doppler residuals say). ``inlier_ratio``: inliers / usable detections; ``residual_rms_m_s``: RMS
+    fit's own covariance without it (what the Doppler residuals say). ``inlier_ratio``: inliers /
+    usable detections; ``residual_rms_m_s``: RMS
     Doppler residual over inliers; ``n_used``: detections the estimate rests on; ``inliers`` (n,):
     mask over the input detections.
     """
@@ -66,7 +67,7 @@ class VelocityMeasurement:
     n_total: int
     estimator: str
     inliers: np.ndarray = field(repr=False)
-    fit_cov_body: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan), repr=False)
+    fit_cov_body: np.ndarray = field(repr=False)
 
 
 def check_extrinsic(radar_to_body: np.ndarray) -> np.ndarray:
@@ -261,7 +262,7 @@ class RadarVelocityEstimator:
             return None
         a = -units[inl]
         ata = a.T @ a
-        if np.linalg.cond(ata[:2, :2]) > _MAX_CONDITION:
+        if dims == 3 and np.linalg.cond(ata[:2, :2]) > _MAX_CONDITION:  # 2D: checked below
             return None
         # 3D: the prior vz ~ N(0, vertical_speed_sigma_m_s^2) in the normal equations, in units
         # of the Doppler variance (a frame with little elevation spread falls back on the prior)
