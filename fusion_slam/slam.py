@@ -298,9 +298,9 @@ class Slam:
         extra = {} if window is None else {"window": window}  # the re-encoding proposer's
         if self.backend.uses_proposals:
             # a re-used keyframe still proposes (its place may meet another aisle's heading)
+            # (also without proposals: the back-end may propose nearby places itself)
             proposals = self.proposer.add(node, t_us, code, store=not reused, **extra)
-            if proposals:
-                self.backend.add_proposals(proposals)
+            self.backend.add_proposals(proposals)
         elif not self.config.modality.is_frame_based:
             # RatSLAM matches views itself; keep the codes for the plots
             self.proposer.add(node, t_us, code, propose=False, **extra)

@@ -81,13 +81,16 @@ def odometry(truth: np.ndarray, rng: np.random.Generator, yaw_bias: float = 0.00
 
 def run(truth, rel, scans, config=None, proposals=(), forced=(), reuse=False):
     """Feed a backend node by node; proposals/forced closures are added when the query exists.
-    Place re-use is off unless ``reuse`` (these tests address every keyframe as a place)."""
+    Place re-use is off unless ``reuse`` (these tests address every keyframe as a place), and
+    so are the back-end's own proximity proposals (these tests verify the given proposals;
+    tests/test_graph_proximity.py has those)."""
     config = config or GraphConfig()
     if reuse:  # a lap here takes 12 s of keyframes
         reuse_cfg = dataclasses.replace(config.reuse, radius_m=0.5, min_age_s=10.0)
     else:
         reuse_cfg = dataclasses.replace(config.reuse, radius_m=0.0)
-    config = dataclasses.replace(config, reuse=reuse_cfg)
+    loop_cfg = dataclasses.replace(config.loop, proximity_every_nodes=0)
+    config = dataclasses.replace(config, reuse=reuse_cfg, loop=loop_cfg)
     b = GtsamBackend(config)
     cov = np.diag(ODO_SIGMAS**2)
     by_query = {}

@@ -70,6 +70,13 @@ class LoopConfig:
     max_ambiguity: float = 0.9  # reject when another place scores above this x the best, (0, 1]
     ambiguity_separation_m: float = 1.0  # "another place": this far from the best pose (m)
     spacing_nodes: int = 3  # keyframes after a closure that are not verified (1 = every one)
+    # proximity proposals (the back-end's own, besides the front-end's): every this many
+    # keyframes (0 = off), the nearest place that can be the same place under the current
+    # uncertainty (within max_separation_m + the correction gate), seen at most
+    # proximity_max_yaw_deg apart (the radar views overlap) and proximity_min_gap_s earlier
+    proximity_every_nodes: int = 3
+    proximity_max_yaw_deg: float = 45.0
+    proximity_min_gap_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.robust_kernel not in ROBUST_KERNELS:
@@ -91,9 +98,12 @@ class LoopConfig:
             search_resolution_m=self.search_resolution_m,
             search_yaw_step_deg=self.search_yaw_step_deg,
             ambiguity_separation_m=self.ambiguity_separation_m,
+            proximity_max_yaw_deg=self.proximity_max_yaw_deg,
         )
         require_non_negative(
             where,
+            proximity_every_nodes=self.proximity_every_nodes,
+            proximity_min_gap_s=self.proximity_min_gap_s,
             search_window_m=self.search_window_m,
             search_yaw_deg=self.search_yaw_deg,
             icp_min_inliers=self.icp_min_inliers,

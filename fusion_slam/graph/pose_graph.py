@@ -21,6 +21,13 @@ keyframe's pose is its place's
 pose (+) its offset; a place's own keyframe has a zero offset. Without re-use (``reuse.radius_m``
 = 0) every keyframe is a place.
 
+Besides the front-end's proposals, the back-end proposes a place itself every
+``loop.proximity_every_nodes`` keyframes: the nearest old place that can be the same place
+under the current uncertainty (its estimated distance within ``loop.max_separation_m`` plus the
+correction gate). Appearance finds revisits after a drift larger than that; proximity finds the
+revisits that appearance misses (the place codes of an office corridor or an open hall do not
+tell its places apart). These proposals carry a NaN score in the log.
+
 Every loop-closure proposal is verified geometrically (:class:`IcpLoopVerifier`) and logged with
 its verdict. A proposal rejected as a place but registered well enters as a yaw-only factor
 (``heading_only`` in the log: parallel aisles fix the relative heading, which is what gyro drift
@@ -244,13 +251,18 @@ class GtsamBackend:
         self.tracker.log(row)
 
     def add_proposals(self, proposals: list[Proposal]) -> None:
-        """Verify every proposal (ICP on local submaps), log it, insert the accepted ones as
-        robust loop factors and update iSAM2 once.
+        """Verify every proposal (ICP on local submaps) and the back-end's own proximity
+        proposal for the newest keyframe (if one is due), log it, insert the accepted ones as
+        robust loop factors and update iSAM2 once. Called after every keyframe, with or without
+        front-end proposals.
 
         A node's proposals are tried oldest match first: on a route flown many times, closures
         then tie every lap to the first visit instead of to each other, which keeps the Bayes
         tree's cliques (iSAM2 memory and time) from growing with the number of laps."""
         proposals = sorted(proposals, key=lambda p: (p.query, p.match))
+        nearby = self._proximity_proposal({(p.query, p.match) for p in proposals})
+        if nearby is not None:
+            proposals.append(nearby)
         factors = gtsam.NonlinearFactorGraph()
         closed_now: set[int] = set()
         localise: list[tuple[int, int, np.ndarray]] = []
@@ -280,6 +292,42 @@ class GtsamBackend:
             self.store.update(factors, gtsam.Values(), extra=self.config.isam2.extra_updates)
         for q, m, rel in localise:
             self._localise(q, m, rel)
+
+    def _proximity_proposal(self, proposed: set[tuple[int, int]]) -> Proposal | None:
+        """The back-end's own proposal for the newest keyframe (``loop.proximity_*``; None when
+        off, not due, or no place qualifies): the nearest place, by the current estimate, that
+        can be the same place under the current uncertainty -- within ``max_separation_m`` plus
+        the correction gate of the pair's marginal position variances -- seen at most
+        ``proximity_max_yaw_deg`` apart and ``proximity_min_gap_s`` earlier. Its score is NaN
+        (the front-end's proposals carry a similarity). Every ``proximity_every_nodes``-th
+        keyframe only: each costs one registration."""
+        loop = self.config.loop
+        k = self._n_kf - 1
+        if loop.proximity_every_nodes <= 0 or k <= 0 or k % loop.proximity_every_nodes:
+            return None
+        if not self.keeps_keyframe(k):  # a re-used keyframe is localised already
+            return None
+        q = int(self._kf_place[k])
+        times = np.asarray(self._times, dtype=np.int64)
+        t_max = int(self._kf_t_us[k]) - int(round(loop.proximity_min_gap_s * 1e6))
+        old = int(np.searchsorted(times, t_max, side="right"))
+        old = min(old, q - 2 * loop.submap_radius_nodes - 1)  # submaps that share no node
+        if old <= 0:
+            return None
+        estimate = self.store.estimate
+        d = np.hypot(estimate[:old, 0] - estimate[q, 0], estimate[:old, 1] - estimate[q, 1])
+        dyaw = np.abs(wrap_angle(estimate[:old, 2] - estimate[q, 2]))
+        d[dyaw > math.radians(loop.proximity_max_yaw_deg)] = np.inf
+        m = int(np.argmin(d))
+        if not np.isfinite(d[m]):
+            return None
+        variance = self.store.position_variance(q) + self.store.position_variance(m)
+        if d[m] > loop.max_separation_m + self.gate.correction_gate_m(variance):
+            return None
+        match_kf = self._place_keyframe[m]
+        if (k, match_kf) in proposed:
+            return None
+        return Proposal(k, match_kf, float("nan"))
 
     def _verify(self, keyframe: int, query: int, match: int, gate_m: float) -> VerificationResult:
         """Verify keyframe ``keyframe`` (place ``query``) against place ``match``. A keyframe that
