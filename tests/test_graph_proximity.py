@@ -11,6 +11,7 @@ import pytest
 from helpers import graph_config
 from test_graph_pose_graph import ODO_SIGMAS, ate, in_first_frame, odometry, scan, truth_loop
 
+from fusion_slam.config import ConfigError
 from fusion_slam.graph.pose_graph import GtsamBackend
 from fusion_slam.types import Keyframe
 
@@ -59,3 +60,12 @@ def test_no_proximity_proposal_before_the_minimum_gap(loop_world):
     n = 95  # 9.5 s of keyframes: every place is younger than proximity_min_gap_s
     b = fly(truth[:n], rel[: n - 1], scans[:n], every_nodes=1)
     assert not b.closure_log()
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("proximity_every_nodes", -1), ("proximity_max_yaw_deg", 0.0), ("proximity_min_gap_s", -1.0)],
+)
+def test_bad_proximity_settings_name_the_setting(field, value):
+    with pytest.raises(ConfigError, match=f"graph.loop.{field}"):
+        graph_config(loop={field: value})
