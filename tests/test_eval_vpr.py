@@ -101,3 +101,10 @@ def test_run_place_recognition_from_proposal_rows():
     assert m["recall_at_1_1m"] == pytest.approx(2 / 10)
     assert m["recall_at_5_1m"] == pytest.approx(3 / 10)
     assert "pr_precision" not in m
+    # the back-end's own proximity proposals (NaN score) are not the descriptor's
+    proximity = np.zeros(2, dtype=CLOSURE_DTYPE)
+    proximity["query"], proximity["match"], proximity["score"] = [13, 19], [3, 9], np.nan
+    with_proximity = vpr.run_place_recognition(
+        np.concatenate([rows, proximity]), gt, t_us, min_gap_s=10.0
+    )
+    assert with_proximity == m

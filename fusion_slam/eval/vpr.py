@@ -212,12 +212,15 @@ def run_place_recognition(
 
     The proposer keeps only its ``top_k`` best proposals above its threshold, so Recall@K for
     ``K > top_k`` equals Recall@top_k, and the PR curve ends at the recall its threshold allows.
-    The curves themselves are left out (JSON-friendly)."""
+    Rows without a finite score are left out: they are the back-end's own proximity proposals
+    (``graph.loop.proximity_*``), not the place descriptor's. The curves themselves are left out
+    (JSON-friendly)."""
     from fusion_slam.eval.align import interpolate_poses, positions
 
     t = np.asarray(node_times_us, dtype=np.int64).reshape(-1)
     gt = interpolate_poses(ground_truth, t)
     rows = np.asarray(closures)
+    rows = rows[np.isfinite(rows["score"])]
     ranked, scores = ranked_from_pairs(t.size, rows["query"], rows["match"], rows["score"], k_max)
     out = place_recognition_metrics(
         t, positions(gt), gt["yaw_rad"], ranked, scores, min_gap_s, max_yaw_deg=max_yaw_deg
