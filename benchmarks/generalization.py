@@ -1,7 +1,8 @@
 """Generalisation of the default config beyond the warehouse presets (issue 18, item 4).
 
     .venv/bin/python benchmarks/generalization.py [--set tuning|eval|both] [--quick]
-        [--backend gtsam|ratslam|both] [--jobs N] [--real-bag] [--json]
+        [--backend gtsam|ratslam|both] [--patterns P,...] [--seeds S,...] [--jobs N]
+        [--real-bag] [--json]
 
 Flights: every world of the simulator (warehouse, office, hall, garage) x three flight patterns
 (loop and figure-eight twice round, a random walk that returns to its start) x seeds, in two
@@ -13,6 +14,7 @@ flights (importing this module has no side effects). Durations: the whole route,
 300 s: 170-316 s routes, the longest cut before their return); every flight revisits its lanes
 after 100-120 s. ``--quick``: one 140 s flight per world and set (the loop flown twice, cut
 after the start of its second lap: ~20-35 s of revisits), seed 0 (tuning) or 2 (eval).
+``--patterns`` / ``--seeds`` run a part of the table.
 Sequences are simulated once into .benchmarks/ (keyed by world, pattern, seed, duration, laps
 and a hash of the simulator's source and config).
 
@@ -114,12 +116,24 @@ QUICK_FLIGHTS: tuple[Flight, ...] = tuple(
 )
 
 
-def flights(set_name: str, quick: bool = False) -> list[Flight]:
-    """The flights of ``set_name`` (``tuning``, ``eval`` or ``both``), ``quick`` or full."""
+def flights(
+    set_name: str,
+    quick: bool = False,
+    patterns: tuple[str, ...] | None = None,
+    seeds: tuple[int, ...] | None = None,
+) -> list[Flight]:
+    """The flights of ``set_name`` (``tuning``, ``eval`` or ``both``), ``quick`` or full, only
+    those of ``patterns`` / ``seeds`` when given (a part of the table)."""
     if set_name not in (*SETS, "both"):
         raise ValueError(f"set must be tuning, eval or both, got {set_name!r}")
     table = QUICK_FLIGHTS if quick else FLIGHTS
-    return [f for f in table if set_name == "both" or f.set_name == set_name]
+    return [
+        f
+        for f in table
+        if (set_name == "both" or f.set_name == set_name)
+        and (patterns is None or f.pattern in patterns)
+        and (seeds is None or f.seed in seeds)
+    ]
 
 
 # -- sequences -------------------------------------------------------------------------------------
@@ -470,6 +484,10 @@ def main(argv: list[str] | None = None) -> None:
         default=MODALITY,
         help="fusion (default, the issue's targets) or radar (radar-only sequences: no rendering)",
     )
+    parser.add_argument(
+        "--patterns", default=None, help=f"only these, comma-separated ({', '.join(PATTERNS)})"
+    )
+    parser.add_argument("--seeds", default=None, help="only these seeds, comma-separated")
     parser.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--out", default=None, help="keep the run folders here")
     parser.add_argument("--real-bag", action="store_true", help="also the TI radar bag's loop")
@@ -481,6 +499,13 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    patterns = tuple(args.patterns.split(",")) if args.patterns else None
+    if patterns and not set(patterns) <= set(PATTERNS):
+        parser.error(f"--patterns must be among {', '.join(PATTERNS)}, got {args.patterns}")
+    try:
+        seeds = tuple(int(v) for v in args.seeds.split(",")) if args.seeds else None
+    except ValueError:
+        parser.error(f"--seeds must be integers, got {args.seeds}")
     backends = BACKENDS if args.backend == "both" else (args.backend,)
     figures: dict = {
         "quick": args.quick,
@@ -498,7 +523,9 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(f"--config {args.config}: {exc}")
     rows: list[dict] = []
     if not args.no_flights:
-        selected = flights(args.set, args.quick)
+        selected = flights(args.set, args.quick, patterns, seeds)
+        if not selected:
+            parser.error("no flight of the table matches --set / --patterns / --seeds")
         started = time.perf_counter()
         rows = run_flights(selected, backends, args.jobs, args.out, args.modality, args.config)
         figures["wall_s"] = time.perf_counter() - started

@@ -35,6 +35,19 @@ def test_flight_table_splits_seeds_and_covers_every_world():
     assert 0 < len(quick) < len(tuning) and {f.set_name for f in quick} == {"tuning", "eval"}
     with pytest.raises(ValueError):
         gen.flights("test")
+    part = gen.flights("eval", patterns=("figure-eight",), seeds=(2,))
+    assert part and all(f.pattern == "figure-eight" and f.seed == 2 for f in part)
+    assert {f.world for f in part} == set(gen.WORLDS)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [(["--patterns", "spiral"], "--patterns must be among"), (["--seeds", "two"], "integers")],
+)
+def test_bad_flight_filters_exit_with_one_line(args, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        gen.main(["--set", "eval", *args])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
 def _circle(t_s: np.ndarray, radius_m: float = 3.0, period_s: float = 40.0):
