@@ -45,8 +45,10 @@ keyframes and places and decides what each keyframe becomes.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
+from collections.abc import Callable
 
 import gtsam
 import numpy as np
@@ -260,7 +262,10 @@ class GtsamBackend:
         then tie every lap to the first visit instead of to each other, which keeps the Bayes
         tree's cliques (iSAM2 memory and time) from growing with the number of laps."""
         proposals = sorted(proposals, key=lambda p: (p.query, p.match))
-        nearby = self._proximity_proposal({(p.query, p.match) for p in proposals})
+        # marginal position variance per place: no factor enters iSAM2 before the loop ends,
+        # so a place's marginal is computed once however many proposals it is in
+        variance = functools.cache(self.store.position_variance)
+        nearby = self._proximity_proposal({(p.query, p.match) for p in proposals}, variance)
         if nearby is not None:
             proposals.append(nearby)
         factors = gtsam.NonlinearFactorGraph()
@@ -274,8 +279,7 @@ class GtsamBackend:
             if skip is not None:
                 self._decide(p, VerificationResult(False, skip, np.full(3, np.nan)))
                 continue
-            variance = self.store.position_variance(q) + self.store.position_variance(m)
-            res = self._verify(k, q, m, gate.correction_gate_m(variance))
+            res = self._verify(k, q, m, gate.correction_gate_m(variance(q) + variance(m)))
             use_heading = gate.heading_allowed(k, res)
             self._decide(p, res, heading_used=use_heading)
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
@@ -293,14 +297,17 @@ class GtsamBackend:
         for q, m, rel in localise:
             self._localise(q, m, rel)
 
-    def _proximity_proposal(self, proposed: set[tuple[int, int]]) -> Proposal | None:
+    def _proximity_proposal(
+        self, proposed: set[tuple[int, int]], variance: Callable[[int], float]
+    ) -> Proposal | None:
         """The back-end's own proposal for the newest keyframe (``loop.proximity_*``; None when
         off, not due, or no place qualifies): the nearest place, by the current estimate, that
         can be the same place under the current uncertainty -- within ``max_separation_m`` plus
         the correction gate of the pair's marginal position variances -- seen at most
         ``proximity_max_yaw_deg`` apart and ``proximity_min_gap_s`` earlier. Its score is NaN
         (the front-end's proposals carry a similarity). Every ``proximity_every_nodes``-th
-        keyframe only: each costs one registration."""
+        keyframe only: each costs one registration. ``variance(place)``: its marginal position
+        variance (m^2)."""
         loop = self.config.loop
         k = self._n_kf - 1
         if loop.proximity_every_nodes <= 0 or k <= 0 or k % loop.proximity_every_nodes:
@@ -319,13 +326,10 @@ class GtsamBackend:
         dyaw = np.abs(wrap_angle(estimate[:old, 2] - estimate[q, 2]))
         d[dyaw > math.radians(loop.proximity_max_yaw_deg)] = np.inf
         m = int(np.argmin(d))
-        if not np.isfinite(d[m]):
-            return None
-        variance = self.store.position_variance(q) + self.store.position_variance(m)
-        if d[m] > loop.max_separation_m + self.gate.correction_gate_m(variance):
-            return None
         match_kf = self._place_keyframe[m]
-        if (k, match_kf) in proposed:
+        if not np.isfinite(d[m]) or (k, match_kf) in proposed:
+            return None
+        if d[m] > loop.max_separation_m + self.gate.correction_gate_m(variance(q) + variance(m)):
             return None
         return Proposal(k, match_kf, float("nan"))
 
