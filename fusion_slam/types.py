@@ -314,3 +314,7 @@ class ClosureDecision:
     correction_m: float = float("nan")  # how far verification moved the query from its estimate
     ambiguity: float = float("nan")  # second-best / best place score of the correlative search
     heading_only: bool = False  # not a closure, but entered the graph as a yaw-only factor
+    ridge: bool = False  # a heading factor that also fixes the position across a ridge
+    sigma_across_m: float = float("nan")  # registration's position sigma across its ridge (m)
+    sigma_along_m: float = float("nan")  # ... and along it (m; equal: no ridge)
+    ridge_yaw_rad: float = float("nan")  # the ridge's direction in the match's frame (rad)

@@ -295,3 +295,27 @@ def test_place_reuses_are_checked_against_ground_truth():
     assert m["place_reuse_false"] == 1
     assert m["place_reuse_error_median_m"] == pytest.approx(0.05, abs=1e-6)
     assert place_reuse_metrics(rows, None) == {"keyframes_reused": 3, "reuse_confirmations": 1}
+
+
+def test_ridge_factors_are_counted_and_their_across_error_checked():
+    gt = _loop_gt()
+    t, x, y, yaw = gt["t_us"], gt["x_m"], gt["y_m"], gt["yaw_rad"]
+    rows = []
+    for k, (q, m) in enumerate([(900, 100), (950, 150)]):
+        c, s = math.cos(yaw[m]), math.sin(yaw[m])
+        dx, dy = x[q] - x[m], y[q] - y[m]
+        true_xy = np.array([c * dx + s * dy, -s * dx + c * dy])
+        ridge_yaw = 0.4  # the ridge's direction in the match frame
+        along = np.array([math.cos(ridge_yaw), math.sin(ridge_yaw)])
+        normal = np.array([-along[1], along[0]])
+        meas = true_xy + 3.0 * along + (0.1 + 0.1 * k) * normal  # free along, 0.1 / 0.2 across
+        rows.append(
+            ClosureDecision(q, m, int(t[q]), int(t[m]), 0.9, False, "ridge", dx_m=meas[0],
+                            dy_m=meas[1], dyaw_rad=float(wrap_angle(yaw[q] - yaw[m])),
+                            heading_only=True, ridge=True, sigma_across_m=0.2,
+                            ridge_yaw_rad=ridge_yaw)
+        )  # fmt: skip
+    m = loop_closure_metrics(rows, gt, t[::100])
+    assert m["ridge_factors"] == 2 and m["heading_factors"] == 2
+    assert m["loop_closures_accepted"] == 0  # a ridge factor is not a closure
+    assert m["ridge_across_error_median_m"] == pytest.approx(0.15, abs=1e-6)

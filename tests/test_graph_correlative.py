@@ -1,9 +1,11 @@
-"""Correlative scan matching, place ambiguity on aliased aisles, and yaw-only heading factors."""
+"""Correlative scan matching, place ambiguity on aliased aisles, yaw-only heading factors and
+ridge factors."""
 
 from __future__ import annotations
 
 import math
 
+import gtsam
 import numpy as np
 import pytest
 from helpers import graph_config
@@ -11,7 +13,8 @@ from test_graph_pose_graph import ODO_SIGMAS, in_first_frame, odometry, scan, tr
 
 from fusion_slam.config import ConfigError, GraphConfig
 from fusion_slam.graph.correlative import CorrelativeError, correlative_search
-from fusion_slam.graph.loop_verify import IcpLoopVerifier, relative_pose
+from fusion_slam.graph.isam2_store import Isam2Store
+from fusion_slam.graph.loop_verify import IcpLoopVerifier, relative_pose, ridge_axes
 from fusion_slam.graph.pose_graph import GtsamBackend
 from fusion_slam.types import Keyframe, Proposal, wrap_angle
 
@@ -54,6 +57,7 @@ def search(src, dst, seed, **changes):
         resolution_m=loop.search_resolution_m,
         sigma_m=loop.search_resolution_m,
         separation_m=loop.ambiguity_separation_m,
+        near_ratio=loop.max_ambiguity,
     )
     return correlative_search(src, dst, seed, **{**settings, **changes})
 
@@ -167,3 +171,82 @@ def test_bad_search_config_names_the_parameter():
         graph_config(heading={"sigma_rad": -0.1})
     with pytest.raises(ConfigError, match="graph.loop.search_resolution_m"):
         graph_config(loop={"search_resolution_m": 0.0})
+
+
+# -- ridges: places determined across a corridor and not along it ---------------------------------
+CORRIDOR = [[-15, -1.0, 15, -1.0], [-15, 1.0, 15, 1.0]]  # two walls 2 m apart, 30 m long
+
+
+def corridor_pair(rng, along_m: float, across_m: float, yaw_rad: float = 0.0):
+    """Corridor submaps seen from two poses ``along_m`` / ``across_m`` apart (match at the
+    origin): (src in the query frame, dst, truth)."""
+    query_pose = np.array([along_m, across_m, yaw_rad])
+    dst = sample_segments(CORRIDOR, 0.05, rng)
+    dst = dst[np.abs(dst[:, 0]) < 6.0]
+    src = in_frame(sample_segments(CORRIDOR, 0.05, rng), query_pose)
+    src = src[np.abs(src[:, 0]) < 6.0]
+    return src, dst, relative_pose(np.zeros(3), query_pose)
+
+
+def test_the_spread_of_a_corridor_is_a_ridge_along_it_and_a_room_is_a_blob():
+    rng = np.random.default_rng(3)
+    src, dst, _ = corridor_pair(rng, 1.5, 0.1)
+    res = search(src, dst, np.zeros(3))
+    across_m, along_m, yaw = ridge_axes(res.spread_cov_xy)
+    assert res.ambiguity > 0.9  # every shift along the corridor fits
+    # along, the overlap of the two 12 m views falls off only slowly: the set is truncated
+    assert across_m < 0.15 and along_m > 4 * across_m
+    assert abs(yaw) < math.radians(5)  # the ridge runs along the walls (x)
+    world = sample_segments(ROOM, 0.05, rng)
+    pose = np.array([6.0, 4.5, 0.3])
+    room = search(in_frame(world, pose), in_frame(sample_segments(ROOM, 0.05, rng), pose),
+                  np.zeros(3), window_m=3.0)  # fmt: skip
+    assert max(ridge_axes(room.spread_cov_xy)[:2]) < 0.15  # one place: a few cells
+
+
+def test_a_corridor_registration_is_a_ridge_factor_and_an_aliased_aisle_is_not():
+    rng = np.random.default_rng(4)
+    src, dst, truth = corridor_pair(rng, 2.0, 0.25, math.radians(3))
+    seed = np.array([0.5, 0.0, 0.0])  # drifted along and across
+    ridge_on = graph_config(loop={"ridge_max_sigma_m": 0.35})
+    res = IcpLoopVerifier.from_config(ridge_on).register(src, dst, seed, correction_gate_m=1.0)
+    assert res.heading_only and res.ridge and not res.accepted
+    assert res.reason.startswith("ridge, ")
+    across_m, _, yaw = res.axes()
+    normal = np.array([-math.sin(yaw), math.cos(yaw)])
+    assert abs((res.relative_xyyaw[:2] - truth[:2]) @ normal) < 3 * across_m
+    assert abs(wrap_angle(res.relative_xyyaw[2] - truth[2])) < math.radians(1.5)
+    off = IcpLoopVerifier.from_config(graph_config(loop={"ridge_max_sigma_m": 0.0}))
+    res_off = off.register(src, dst, seed, correction_gate_m=1.0)
+    assert res_off.heading_only and not res_off.ridge
+    # the next aisle over: its near-best poses span both aisles, so it stays heading only
+    match_pose, query_pose = np.array([7.0, 0.0, 0.0]), np.array([7.3, PITCH_M, 0.07])
+    dst = in_frame(sample_segments(RACKS, 0.04, rng), match_pose)
+    src = in_frame(sample_segments(RACKS, 0.04, rng), query_pose)
+    src = src[np.hypot(*src.T) < 6.0]
+    aisle = IcpLoopVerifier.from_config(ridge_on).register(
+        src, dst, np.array([0.3, 0.2, 0.0]), correction_gate_m=1.0
+    )
+    assert aisle.heading_only and not aisle.ridge
+
+
+def test_a_ridge_factor_moves_the_query_across_the_ridge_and_not_along_it():
+    config = GraphConfig()
+    store = Isam2Store(isam2=config.isam2, loop=config.loop, heading_sigma_rad=0.03)
+    store.add_origin()
+    factors = gtsam.NonlinearFactorGraph()
+    offset, offset_cov = np.array([1.0, 0.0, 0.0]), np.diag([1.0, 1.0, 0.1]) ** 2
+    store.odometry_factor(factors, 0, 1, offset, offset_cov)
+    store.add_place(factors, 0, offset, offset, offset_cov)
+    # a ridge along the match's x axis: the query is 0.1 m off in y (2 sigma: inside the
+    # robust kernel's quadratic part) and 3 m off in x
+    ridge = gtsam.NonlinearFactorGraph()
+    store.ridge_factor(ridge, 1, 0, np.array([4.0, 0.1, 0.0]), 0.05, 0.0)
+    store.update(ridge, gtsam.Values(), extra=2)
+    x, y, yaw = store.estimate[1]
+    assert abs(y - 0.1) < 0.01  # across: the measurement wins
+    assert abs(x - 1.0) < 0.02  # along: the odometry's, the ridge says nothing
+    assert abs(yaw) < 0.01
+    # the factor's information has the same null direction in the exported graph
+    info = store.to_pose_graph().edges[-1]["info"]
+    assert info[0, 0] < 1e-5 * info[1, 1]

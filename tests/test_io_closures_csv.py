@@ -16,23 +16,54 @@ from fusion_slam.io.closures_csv import (
 )
 from fusion_slam.types import ClosureDecision
 
-# The file as the run logs have written it since heading factors were logged (CRLF: csv module).
+# The file as the run logs have written it since ridge factors were logged (CRLF: csv module).
 GOLDEN = (
     "query,match,query_t_us,match_t_us,score,accepted,reason,fitness,rmse_m,dx_m,dy_m,dyaw_rad,"
-    "correction_m,ambiguity,heading_only\r\n"
-    "3,1,3000,1000,0.71,1,ok,0.9,0.05,1.0,-2.5,0.1,0.2,0.5,0\r\n"
-    '4,0,4000,0,0.6,0,"gate, far",nan,nan,nan,nan,nan,nan,nan,0\r\n'
-    "5,2,5000,2000,0.3333333333333333,0,heading,nan,nan,nan,nan,-0.25,nan,nan,1\r\n"
+    "correction_m,ambiguity,heading_only,ridge,sigma_across_m,sigma_along_m,ridge_yaw_rad\r\n"
+    "3,1,3000,1000,0.71,1,ok,0.9,0.05,1.0,-2.5,0.1,0.2,0.5,0,0,0.11,0.12,0.3\r\n"
+    '4,0,4000,0,0.6,0,"gate, far",nan,nan,nan,nan,nan,nan,nan,0,0,nan,nan,nan\r\n'
+    "5,2,5000,2000,0.3333333333333333,0,heading,nan,nan,nan,nan,-0.25,nan,nan,1,1,0.2,1.5,-1.0"
+    "\r\n"
 )
 
 
 def _decisions() -> list[ClosureDecision]:
     return [
-        ClosureDecision(3, 1, 3000, 1000, 0.71, True, "ok", 0.9, 0.05, 1.0, -2.5, 0.1, 0.2, 0.5),
+        ClosureDecision(
+            3,
+            1,
+            3000,
+            1000,
+            0.71,
+            True,
+            "ok",
+            0.9,
+            0.05,
+            1.0,
+            -2.5,
+            0.1,
+            0.2,
+            0.5,
+            sigma_across_m=0.11,
+            sigma_along_m=0.12,
+            ridge_yaw_rad=0.3,
+        ),
         ClosureDecision(4, 0, 4000, 0, 0.6, False, "gate, far"),
         ClosureDecision(
-            5, 2, 5000, 2000, 1 / 3, False, "heading", heading_only=True, dyaw_rad=-0.25
-        ),
+            5,
+            2,
+            5000,
+            2000,
+            1 / 3,
+            False,
+            "heading",
+            heading_only=True,
+            dyaw_rad=-0.25,
+            ridge=True,
+            sigma_across_m=0.2,
+            sigma_along_m=1.5,
+            ridge_yaw_rad=-1.0,
+        ),  # fmt: skip
     ]
 
 
@@ -44,7 +75,7 @@ def test_written_bytes_are_the_known_layout(tmp_path):
 
 def test_columns_are_the_decision_fields_and_cover_the_table():
     assert CLOSURE_COLUMNS[: len(REQUIRED_COLUMNS)] == REQUIRED_COLUMNS
-    assert REQUIRED_COLUMNS[-1] == "accepted" and CLOSURE_COLUMNS[-1] == "heading_only"
+    assert REQUIRED_COLUMNS[-1] == "accepted" and CLOSURE_COLUMNS[-1] == "ridge_yaw_rad"
     assert set(CLOSURE_DTYPE.names) <= set(CLOSURE_COLUMNS)
 
 
@@ -58,11 +89,12 @@ def test_read_back_equals_what_was_written(tmp_path):
             assert a == b or (math.isnan(a) and math.isnan(b)), name
 
 
-def test_an_older_file_without_heading_only_reads(tmp_path):
+def test_an_older_file_without_heading_only_or_ridge_reads(tmp_path):
     path = tmp_path / "old.csv"
     path.write_text("query,match,query_t_us,match_t_us,score,accepted\n1,0,10,0,,true\n")
     (d,) = read_closures_csv(path)
     assert d.accepted and not d.heading_only and math.isnan(d.score) and d.reason == ""
+    assert not d.ridge and math.isnan(d.sigma_across_m) and math.isnan(d.ridge_yaw_rad)
 
 
 @pytest.mark.parametrize(

@@ -23,8 +23,9 @@ def _odometry(t0: int, n: int) -> np.ndarray:
 def _decision(q: int, accepted: bool) -> ClosureDecision:
     reason = "ok" if accepted else "gate, far"  # (a comma: CSV quoting)
     return ClosureDecision(
-        q, 0, q * 1000, 0, 0.7, accepted, reason, 0.9, 0.05, 1, -2, 0.1, 0.2, 0.5
-    )
+        q, 0, q * 1000, 0, 0.7, accepted, reason, 0.9, 0.05, 1, -2, 0.1, 0.2, 0.5,
+        sigma_across_m=0.12, sigma_along_m=0.4, ridge_yaw_rad=0.3,
+    )  # fmt: skip
 
 
 def _reuse(t_us: int) -> np.ndarray:

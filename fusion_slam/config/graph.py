@@ -69,6 +69,10 @@ class LoopConfig:
     search_resolution_m: float = 0.2
     max_ambiguity: float = 0.9  # reject when another place scores above this x the best, (0, 1]
     ambiguity_separation_m: float = 1.0  # "another place": this far from the best pose (m)
+    # an ambiguous registration whose near-best poses spread along a ridge (corridor, trail of
+    # floor clutter) with at most this sigma across it (m) also fixes the position across the
+    # ridge in its heading factor (``fusion_slam.graph.loop_verify``; 0 = heading only)
+    ridge_max_sigma_m: float = 0.35
     spacing_nodes: int = 3  # keyframes after a closure that are not verified (1 = every one)
     # proximity proposals (the back-end's own, besides the front-end's): every this many
     # keyframes (0 = off), the nearest place that can be the same place under the current
@@ -104,6 +108,7 @@ class LoopConfig:
             where,
             proximity_every_nodes=self.proximity_every_nodes,
             proximity_min_gap_s=self.proximity_min_gap_s,
+            ridge_max_sigma_m=self.ridge_max_sigma_m,
             search_window_m=self.search_window_m,
             search_yaw_deg=self.search_yaw_deg,
             icp_min_inliers=self.icp_min_inliers,

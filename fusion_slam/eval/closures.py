@@ -10,6 +10,9 @@ Pure functions over arrays, no I/O; poses are :data:`fusion_slam.types.POSE2_DTY
 - Heading factors (``heading_only`` rows: registrations whose place was rejected, used as yaw-only
   constraints): ``heading_factors`` counts them, ``heading_yaw_error_median_deg`` / ``_p90_deg``
   compare their measured relative heading with the ground truth's. They are not closures.
+  Ridge factors (``ridge`` rows, heading factors that also fix the position across a ridge):
+  ``ridge_factors`` counts them, ``ridge_across_error_median_m`` / ``_p90_m`` compare their
+  measured position across the ridge with the ground truth's.
 - Place re-use (rows of :data:`fusion_slam.types.PLACE_REUSE_DTYPE`): a registered offset more
   than ``distance_m`` from the ground-truth relative pose is a false re-use.
 """
@@ -28,6 +31,8 @@ from fusion_slam.io.closures_csv import CLOSURE_DTYPE
 from fusion_slam.io.gt_coverage import covered
 from fusion_slam.types import ClosureDecision, wrap_angle
 
+_OPTIONAL_FLOATS = ("score", "dyaw_rad", "dx_m", "dy_m", "sigma_across_m", "ridge_yaw_rad")
+_OPTIONAL_BOOLS = ("heading_only", "ridge")
 _REVISIT_CHUNK = 256  # nodes per KD-tree ball query in ground_truth_revisits (the lists of
 # neighbours hold Python ints: a route flown 28 times has ~100 per node)
 
@@ -54,16 +59,16 @@ def closure_table(closures: Sequence[ClosureDecision] | np.ndarray | Mapping) ->
         return out
     for name in CLOSURE_DTYPE.names:
         if name not in cols:
-            if name in ("score", "dyaw_rad"):
+            if name in _OPTIONAL_FLOATS:
                 out[name] = np.nan
                 continue
-            if name == "heading_only":
+            if name in _OPTIONAL_BOOLS:
                 continue  # zeros: False
             raise MetricsError(f"closure table has no '{name}' column")
         values = np.asarray(cols[name]).reshape(-1)
         if values.shape[0] != n:
             raise MetricsError(f"closure column '{name}' has {values.shape[0]} rows, expected {n}")
-        if name in ("accepted", "heading_only") and values.dtype.kind in "USO":
+        if name in ("accepted", *_OPTIONAL_BOOLS) and values.dtype.kind in "USO":
             values = np.isin(np.char.lower(values.astype(str)), ("1", "true", "yes"))
         try:
             out[name] = values.astype(out[name].dtype)
@@ -151,6 +156,12 @@ def loop_closure_metrics(
         err_deg = np.degrees(np.abs(wrap_angle(table["dyaw_rad"][heading] - (yaw_q - yaw_m))))
         out["heading_yaw_error_median_deg"] = float(np.median(err_deg))
         out["heading_yaw_error_p90_deg"] = float(np.percentile(err_deg, 90))
+    ridge = heading & table["ridge"]
+    out["ridge_factors"] = int(np.count_nonzero(table["heading_only"] & table["ridge"]))
+    if ridge.any():
+        err_m = np.abs(_across_error_m(gt, table[ridge]))
+        out["ridge_across_error_median_m"] = float(np.median(err_m))
+        out["ridge_across_error_p90_m"] = float(np.percentile(err_m, 90))
     n_acc, n_true_acc = int(np.count_nonzero(acc)), int(np.count_nonzero(acc & true))
     out.update(
         {
@@ -190,6 +201,18 @@ def loop_closure_metrics(
     else:
         out["loop_closure_recall"] = 0.0
     return out
+
+
+def _across_error_m(gt: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Measured minus ground-truth position of the query in the match's frame, across each
+    row's ridge (m)."""
+    a = interpolate_poses(gt, rows["match_t_us"])
+    b = interpolate_poses(gt, rows["query_t_us"])
+    c, s = np.cos(a["yaw_rad"]), np.sin(a["yaw_rad"])
+    dx, dy = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
+    ex = rows["dx_m"] - (c * dx + s * dy)
+    ey = rows["dy_m"] - (-s * dx + c * dy)
+    return -ex * np.sin(rows["ridge_yaw_rad"]) + ey * np.cos(rows["ridge_yaw_rad"])
 
 
 def place_reuse_metrics(

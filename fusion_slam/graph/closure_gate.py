@@ -99,6 +99,7 @@ class ClosureGate:
         """Log the verdict ``result`` on ``proposal`` (keyframes stamped ``query_t_us`` /
         ``match_t_us``)."""
         rel = result.relative_xyyaw
+        across_m, along_m, ridge_yaw = result.axes()
         self._log.append(
             ClosureDecision(
                 query=int(proposal.query),
@@ -116,6 +117,10 @@ class ClosureGate:
                 correction_m=result.correction_m,
                 ambiguity=result.ambiguity,
                 heading_only=heading_used,
+                ridge=heading_used and result.ridge,
+                sigma_across_m=across_m,
+                sigma_along_m=along_m,
+                ridge_yaw_rad=ridge_yaw,
             )
         )
         self.n_heading += bool(heading_used)

@@ -13,6 +13,15 @@ Ambiguity: besides the best hypothesis, the search reports the best one whose tr
 least ``separation_m`` away from it (any rotation). In a warehouse the next aisle (one rack pitch
 over) or a shift along a featureless aisle fits almost as well as the truth; a second peak close
 to the first in score means geometry cannot tell the places apart.
+
+Spread: the translations of the best rotation's hypotheses that score at least ``near_ratio`` x
+the best are the poses the submaps cannot tell apart from the best; taken as a uniform
+posterior over that set, their covariance (plus the grid's own resolution^2 / 12 per axis) is
+the registration's position covariance. An unambiguous place gives a blob of a few cells; a
+corridor or the trail of floor clutter along a path a long thin ridge, which determines the
+position across it and not along it (Olson 2009, sec. IV-C, computes the covariance from the
+whole score surface; the uniform set is the same idea with the ambiguity ratio as its one
+threshold).
 """
 
 from __future__ import annotations
@@ -35,12 +44,15 @@ class CorrelativeError(FusionSlamError):
 class CorrelativeResult:
     """Best hypothesis ``best_xyyaw`` with ``best_score``; ``second_xyyaw`` / ``second_score``:
     the best hypothesis at least the separation away in translation (score 0 when the window
-    holds none). ``ambiguity`` = second / best score (0 .. 1; 1 = two equally good places)."""
+    holds none). ``ambiguity`` = second / best score (0 .. 1; 1 = two equally good places).
+    ``spread_cov_xy``: the (2, 2) covariance (m^2, target frame) of the near-best translations
+    (module docstring)."""
 
     best_xyyaw: np.ndarray
     best_score: float
     second_xyyaw: np.ndarray
     second_score: float
+    spread_cov_xy: np.ndarray
 
     @property
     def ambiguity(self) -> float:
@@ -77,16 +89,20 @@ def correlative_search(
     resolution_m: float,
     sigma_m: float,
     separation_m: float,
+    near_ratio: float,
 ) -> CorrelativeResult:
     """Exhaustive search for the pose of the source points ``src_xy`` (k, 2) in the frame of
     ``dst_xy`` (m, 2) within ``window_m`` (m, per axis) and ``yaw_window_rad`` of ``seed_xyyaw``,
     in steps of ``yaw_step_rad`` on a grid of ``resolution_m`` (a likelihood field of Gaussian
-    ``sigma_m``); the second-best pose is the best at least ``separation_m`` from the best."""
+    ``sigma_m``); the second-best pose is the best at least ``separation_m`` from the best, the
+    spread that of the best rotation's hypotheses scoring ``near_ratio`` x the best or more."""
     src_xy = np.asarray(src_xy, dtype=np.float64).reshape(-1, 2)
     dst_xy = np.asarray(dst_xy, dtype=np.float64).reshape(-1, 2)
     seed = np.asarray(seed_xyyaw, dtype=np.float64).reshape(3)
     if min(window_m, resolution_m, sigma_m, yaw_step_rad) <= 0 or yaw_window_rad < 0:
         raise CorrelativeError("correlative search windows, steps and sigma must be > 0")
+    if not 0.0 < near_ratio <= 1.0:
+        raise CorrelativeError(f"near_ratio must be in (0, 1], got {near_ratio}")
     if src_xy.shape[0] == 0 or dst_xy.shape[0] == 0:
         raise CorrelativeError("correlative search needs points in both submaps")
     if not (
@@ -140,6 +156,7 @@ def correlative_search(
     i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
     best = np.array([tx[i], ty[j], yaw])
     best_score = float(scores[i, j])
+    spread = _spread_cov(scores, tx, ty, near_ratio * best_score, resolution_m)
     # best hypothesis at least separation_m away in translation
     second_score, second = 0.0, np.full(3, np.nan)
     for scores, tx, ty, yaw in best_per_yaw:
@@ -150,7 +167,19 @@ def correlative_search(
         i, j = np.unravel_index(int(np.argmax(masked)), masked.shape)
         if masked[i, j] > second_score:
             second_score, second = float(masked[i, j]), np.array([tx[i], ty[j], yaw])
-    return CorrelativeResult(best, best_score, second, second_score)
+    return CorrelativeResult(best, best_score, second, second_score, spread)
+
+
+def _spread_cov(
+    scores: np.ndarray, tx: np.ndarray, ty: np.ndarray, threshold: float, resolution_m: float
+) -> np.ndarray:
+    """(2, 2) covariance of the translations (``tx`` rows, ``ty`` columns) whose score is at
+    least ``threshold``, each weighted alike, plus ``resolution_m``^2 / 12 per axis (a uniform
+    cell)."""
+    i, j = np.nonzero(scores >= threshold)
+    xy = np.stack([tx[i], ty[j]], axis=1)
+    cov = np.cov(xy, rowvar=False, bias=True) if xy.shape[0] > 1 else np.zeros((2, 2))
+    return cov + np.eye(2) * resolution_m**2 / 12.0
 
 
 __all__ = ["CorrelativeError", "CorrelativeResult", "correlative_search", "likelihood_field"]

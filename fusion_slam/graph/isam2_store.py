@@ -166,6 +166,32 @@ class Isam2Store:
         )
         self._edges.append((m, q, 0.0, 0.0, dyaw_rad, np.diag(1.0 / self._heading_sigmas**2)))
 
+    def ridge_factor(
+        self,
+        factors: gtsam.NonlinearFactorGraph,
+        q: int,
+        m: int,
+        rel: np.ndarray,
+        across_sigma_m: float,
+        ridge_yaw_rad: float,
+    ) -> None:
+        """Add to ``factors`` a heading factor that also fixes the position across a ridge:
+        place ``q``'s pose in place ``m``'s frame is ``rel`` to ``across_sigma_m`` across the
+        direction ``ridge_yaw_rad`` (match frame) and to the heading sigma in yaw; along the
+        ridge the position is free (``_FREE_SIGMA_M``)."""
+        # covariance in the match frame, then in the query frame (the factor's error is there)
+        c, s = np.cos(ridge_yaw_rad), np.sin(ridge_yaw_rad)
+        axes = np.array([[c, -s], [s, c]])  # columns: along, across
+        cov_match = axes @ np.diag([_FREE_SIGMA_M**2, across_sigma_m**2]) @ axes.T
+        c, s = np.cos(rel[2]), np.sin(rel[2])
+        to_query = np.array([[c, s], [-s, c]])
+        cov = np.zeros((3, 3))
+        cov[:2, :2] = to_query @ cov_match @ to_query.T
+        cov[2, 2] = self._heading_sigmas[2] ** 2
+        noise = robust_noise(*self._robust, gtsam.noiseModel.Gaussian.Covariance(cov))
+        factors.add(gtsam.BetweenFactorPose2(X(m), X(q), gtsam.Pose2(*rel), noise))
+        self._edges.append((m, q, *rel, np.linalg.inv(cov)))
+
     def link_places(self, anchor: int, place: int, meas: np.ndarray, cov: np.ndarray) -> None:
         """The re-use factor ``X(anchor) -> X(place)`` (measurement ``meas``, covariance ``cov``,
         robust); if an earlier re-use joined the same ordered pair, its factor is replaced by the

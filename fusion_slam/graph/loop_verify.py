@@ -17,6 +17,16 @@ the match's frame) comes from the registration, projected onto SE(2).
 A good registration whose place is rejected (ambiguous, outside the gate, too far apart) is
 still a measurement of the *relative heading* -- the places it confuses are parallel aisles -- and
 is returned ``heading_only`` for a yaw-only factor (``GraphConfig.heading.sigma_rad``).
+
+Every searched registration reports its position covariance: the spread of the search's near-best
+poses (``fusion_slam.graph.correlative``) plus ``loop.sigma_xy_m`` squared (ICP's own noise).
+An ambiguous place whose near-best poses lie along a ridge -- a corridor, the trail of floor
+clutter the flight left -- is determined across the ridge and not along it (how far along, the
+search window truncates: along-ridge errors reach 6 m in an office corridor). With a sigma
+across at most ``ridge_max_sigma_m``, a correction inside the gate across the ridge, and no
+more than ``max_separation_m`` apart across it, its heading factor is a *ridge* factor: it also
+fixes the position across the ridge with that sigma, the position along it stays free. It is
+still not a closure (the two places may lie metres apart along the corridor).
 """
 
 from __future__ import annotations
@@ -49,6 +59,27 @@ class VerificationResult:
     correction_rad: float = float("nan")
     ambiguity: float = float("nan")  # correlative search: second-best / best place score
     heading_only: bool = False  # rejected as a place, but the relative heading is reliable
+    ridge: bool = False  # heading_only, and the position across the ridge is fixed too
+    covariance_xy: np.ndarray | None = None  # (2, 2) position covariance, match frame (m^2)
+
+    def axes(self) -> tuple[float, float, float]:
+        """(sigma across, sigma along (m), along-axis direction in the match frame (rad)) of
+        ``covariance_xy``; NaNs without one."""
+        if self.covariance_xy is None:
+            return (float("nan"),) * 3
+        return ridge_axes(self.covariance_xy)
+
+
+def ridge_axes(cov_xy: np.ndarray) -> tuple[float, float, float]:
+    """(sigma across, sigma along (m), direction of the along axis (rad, in (-pi/2, pi/2]))
+    of a (2, 2) position covariance: the square roots of its eigenvalues."""
+    values, vectors = np.linalg.eigh(np.asarray(cov_xy, dtype=np.float64))
+    along = vectors[:, 1]
+    yaw = float(np.arctan2(along[1], along[0]))
+    if yaw <= -np.pi / 2 or yaw > np.pi / 2:
+        yaw = float(wrap_angle(yaw + np.pi))
+    lo, hi = np.sqrt(np.maximum(values, 0.0))
+    return float(lo), float(hi), yaw
 
 
 def pose_matrix(pose_xyyaw: np.ndarray) -> np.ndarray:
@@ -117,6 +148,8 @@ class IcpLoopVerifier:
         max_ambiguity: float,
         ambiguity_separation_m: float,
         heading_only: bool,
+        sigma_xy_m: float,
+        ridge_max_sigma_m: float,
     ):
         self.max_distance_m = max_distance_m
         self.min_fitness = min_fitness
@@ -136,6 +169,8 @@ class IcpLoopVerifier:
         self.max_ambiguity = max_ambiguity
         self.ambiguity_separation_m = ambiguity_separation_m
         self.heading_only = heading_only
+        self.sigma_xy_m = sigma_xy_m
+        self.ridge_max_sigma_m = ridge_max_sigma_m
 
     @classmethod
     def from_config(cls, config: GraphConfig, **overrides) -> IcpLoopVerifier:
@@ -160,6 +195,8 @@ class IcpLoopVerifier:
             max_ambiguity=config.loop.max_ambiguity,
             ambiguity_separation_m=config.loop.ambiguity_separation_m,
             heading_only=config.heading.sigma_rad > 0,
+            sigma_xy_m=config.loop.sigma_xy_m,
+            ridge_max_sigma_m=config.loop.ridge_max_sigma_m,
         )
         return cls(**{**settings, **overrides})
 
@@ -207,6 +244,7 @@ class IcpLoopVerifier:
         criteria = reg.ICPConvergenceCriteria(max_iteration=self.max_iterations)
         init = pose_matrix(seed)
         ambiguity = float("nan")
+        cov_xy = None
         if self.search_window_m > 0:
             try:
                 found = correlative_search(
@@ -219,10 +257,12 @@ class IcpLoopVerifier:
                     resolution_m=self.search_resolution_m,
                     sigma_m=self.search_resolution_m,
                     separation_m=self.ambiguity_separation_m,
+                    near_ratio=self.max_ambiguity,
                 )
             except CorrelativeError as exc:
                 return VerificationResult(False, f"search: {exc}", seed)
             ambiguity = found.ambiguity
+            cov_xy = found.spread_cov_xy + np.eye(2) * self.sigma_xy_m**2
             init = pose_matrix(found.best_xyyaw)
         else:
             coarse = min(self.coarse_factor * self.max_distance_m, max(self.max_correction_m, 1e-3))
@@ -246,6 +286,7 @@ class IcpLoopVerifier:
             correction_m=float(np.hypot(corr[0], corr[1])),
             correction_rad=float(abs(corr[2])),
             ambiguity=ambiguity,
+            covariance_xy=cov_xy,
         )
         if n_inl < self.min_inliers:
             return VerificationResult(False, f"inliers {n_inl} < {self.min_inliers}", **out)
@@ -262,6 +303,10 @@ class IcpLoopVerifier:
             return VerificationResult(False, f"correction {deg:.1f} deg too large", **out)
         if ambiguity > self.max_ambiguity:  # False for NaN (no search)
             reason = f"ambiguous place: {ambiguity:.2f}"
+            if self.heading_only and self._on_ridge(rel, corr, seed, cov_xy, gate_m):
+                across_m = ridge_axes(cov_xy)[0]
+                reason = f"ridge, {across_m:.2f} m across ({reason})"
+                return VerificationResult(False, reason, heading_only=True, ridge=True, **out)
         elif out["correction_m"] > gate_m:
             reason = f"correction {out['correction_m']:.2f} m > gate {gate_m:.2f} m"
         elif np.hypot(rel[0], rel[1]) > self.max_separation_m:
@@ -272,6 +317,29 @@ class IcpLoopVerifier:
         if self.heading_only:
             return VerificationResult(False, f"heading only ({reason})", heading_only=True, **out)
         return VerificationResult(False, reason, **out)
+
+    def _on_ridge(
+        self,
+        rel: np.ndarray,
+        corr: np.ndarray,
+        seed: np.ndarray,
+        cov_xy: np.ndarray | None,
+        gate_m: float,
+    ) -> bool:
+        """True when an ambiguous registration ``rel`` (correction ``corr`` from ``seed``, in the
+        seed's frame; near-best covariance ``cov_xy``, match frame) fixes the position across
+        its ridge (module docstring)."""
+        if self.ridge_max_sigma_m <= 0 or cov_xy is None:
+            return False
+        across_m, _, yaw = ridge_axes(cov_xy)
+        if across_m > self.ridge_max_sigma_m:
+            return False
+        normal = np.array([-np.sin(yaw), np.cos(yaw)])  # across the ridge, match frame
+        c, s = np.cos(seed[2]), np.sin(seed[2])
+        corr_match = np.array([c * corr[0] - s * corr[1], s * corr[0] + c * corr[1]])
+        return bool(
+            abs(corr_match @ normal) <= gate_m and abs(rel[:2] @ normal) <= self.max_separation_m
+        )
 
 
 def _cloud(points_xy: np.ndarray, voxel_m: float):

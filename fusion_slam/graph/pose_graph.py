@@ -31,7 +31,8 @@ tell its places apart). These proposals carry a NaN score in the log.
 Every loop-closure proposal is verified geometrically (:class:`IcpLoopVerifier`) and logged with
 its verdict. A proposal rejected as a place but registered well enters as a yaw-only factor
 (``heading_only`` in the log: parallel aisles fix the relative heading, which is what gyro drift
-destroys). Accepted closures and heading factors enter with a robust noise model (DCS by
+destroys); when its near-best poses lie along a ridge (a corridor) it is a *ridge* factor, which
+also fixes the position across the ridge (``ridge`` in the log, ``loop.ridge_max_sigma_m``). Accepted closures and heading factors enter with a robust noise model (DCS by
 default; measured on M3500 with 100 random false closures, plain L2, Huber and Cauchy ended
 15-39 m off, DCS, Geman-McClure and GNC-TLS stayed at the clean 1.18 m).
 
@@ -289,6 +290,10 @@ class GtsamBackend:
                 self._add_loop_factor(factors, q, m, res.relative_xyyaw, keyframe=k)
                 closed_now.add(q)
                 localise.append((q, m, res.relative_xyyaw))
+            elif use_heading and res.ridge:
+                across_m, _, ridge_yaw = res.axes()
+                self.store.ridge_factor(factors, q, m, res.relative_xyyaw, across_m, ridge_yaw)
+                gate.headed(k)
             elif use_heading:
                 self.store.heading_factor(factors, q, m, float(res.relative_xyyaw[2]))
                 gate.headed(k)

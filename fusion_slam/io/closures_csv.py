@@ -35,10 +35,15 @@ CLOSURE_DTYPE = np.dtype(
         ("accepted", np.bool_),
         ("heading_only", np.bool_),  # a yaw-only factor, not a closure (absent: False)
         ("dyaw_rad", np.float64),  # measured relative heading (absent: NaN)
+        ("ridge", np.bool_),  # a heading factor that also fixes the position across a ridge
+        ("dx_m", np.float64),  # measured relative position (absent: NaN)
+        ("dy_m", np.float64),
+        ("sigma_across_m", np.float64),  # the registration's sigma across its ridge (absent: NaN)
+        ("ridge_yaw_rad", np.float64),  # the ridge's direction, match frame (absent: NaN)
     ]
 )
 
-_BOOL_COLUMNS = ("accepted", "heading_only")
+_BOOL_COLUMNS = ("accepted", "heading_only", "ridge")
 
 
 class ClosureCsvError(FusionSlamError):
@@ -91,6 +96,10 @@ def closure_from_row(row: Mapping[str, str | None]) -> ClosureDecision:
         correction_m=num("correction_m"),
         ambiguity=num("ambiguity"),
         heading_only=str(row.get("heading_only", "0")).strip().lower() in ("1", "true"),
+        ridge=str(row.get("ridge", "0")).strip().lower() in ("1", "true"),
+        sigma_across_m=num("sigma_across_m"),
+        sigma_along_m=num("sigma_along_m"),
+        ridge_yaw_rad=num("ridge_yaw_rad"),
     )
 
 
