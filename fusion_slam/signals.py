@@ -18,9 +18,11 @@ Ctrl-C into a partial result (the pipeline's loop) does the same for either sign
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -57,9 +59,12 @@ def _exception(signum: int) -> Interrupted:
     return Terminated() if signum == signal.SIGTERM else Interrupted()
 
 
-def _handler(signum: int, _frame) -> None:
+def _handler(signum: int, frame) -> None:
     if _state.received is None:
         _state.received = signum
+    if _in_unraisable_hook(frame):  # raised here, it would be swallowed as well: once more, later
+        _send_later(signum)
+        return
     if _state.depth > 0:
         _state.pending = _state.pending or signum
         return
@@ -94,11 +99,39 @@ def handle_signals() -> Iterator[None]:
 
 def _unraisable(unraisable) -> None:
     """A signal that arrived while Python ran a finalizer (``__del__``, a weakref callback) is
-    swallowed there ("Exception ignored in ..."): send it again, to be raised at the next step."""
+    swallowed there ("Exception ignored in ..."): send it again, to be raised at the next step
+    outside this hook."""
     if isinstance(unraisable.exc_value, Interrupted):
-        signal.raise_signal(unraisable.exc_value.signum)
+        _send_later(unraisable.exc_value.signum)
         return
     _state.unraisable_hook(unraisable)
+
+
+def _in_unraisable_hook(frame) -> bool:
+    """True when ``frame`` (where a signal interrupted the main thread) runs inside
+    :func:`_unraisable`."""
+    while frame is not None:
+        if frame.f_code is _unraisable.__code__:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _send_later(signum: int) -> None:
+    """Send ``signum`` to this process again from another thread, after this call returns.
+    ``signal.raise_signal`` here would run the handler at the hook's next bytecode, where its
+    exception is swallowed once more; the thread's signal reaches the handler when the main
+    thread next checks for signals (should that still be inside the hook, the handler sends it
+    once more)."""
+    go = threading.Event()
+
+    def send() -> None:
+        go.wait()
+        time.sleep(0.001)  # the main thread returns from the hook meanwhile
+        os.kill(os.getpid(), signum)
+
+    threading.Thread(target=send, daemon=True).start()
+    go.set()
 
 
 def received() -> int | None:

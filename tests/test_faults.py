@@ -393,3 +393,29 @@ def test_overwrite_never_deletes_the_input(short_seq1, tmp_path, capsys):
     err = _cli(args, tmp_path)
     assert err[0] == 2 and "would delete the input" in err[2][0], err
     assert seq.is_file() and inside.is_file()
+
+
+def test_a_signal_swallowed_by_a_finalizer_is_raised_after_it(tmp_path):
+    """A SIGTERM that lands in a ``__del__`` is reported by Python as unraisable; the handler
+    sends it again and it stops the command at its next step, with no traceback."""
+    code = (
+        "import time\n"
+        "from fusion_slam import signals\n"
+        "class Slow:\n"
+        "    def __del__(self):\n"
+        "        raise signals.Terminated()  # what the handler raises inside a finalizer\n"
+        "with signals.handle_signals():\n"
+        "    try:\n"
+        "        Slow()\n"
+        "        for _ in range(200):\n"
+        "            time.sleep(0.01)\n"
+        "        print('not stopped')\n"
+        "    except signals.Terminated:\n"
+        "        print('stopped', signals.received())\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)},
+    )  # fmt: skip
+    assert proc.stdout.strip() == f"stopped {int(signal.SIGTERM)}"
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
