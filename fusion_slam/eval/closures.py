@@ -203,15 +203,21 @@ def loop_closure_metrics(
     return out
 
 
+def _gt_offset_xy(
+    gt: np.ndarray, frame_t_us: np.ndarray, t_us: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-truth position (x, y, m) at ``t_us`` in the ground-truth frame at ``frame_t_us``."""
+    a, b = interpolate_poses(gt, frame_t_us), interpolate_poses(gt, t_us)
+    c, s = np.cos(a["yaw_rad"]), np.sin(a["yaw_rad"])
+    dx, dy = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
+    return c * dx + s * dy, -s * dx + c * dy
+
+
 def _across_error_m(gt: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """Measured minus ground-truth position of the query in the match's frame, across each
     row's ridge (m)."""
-    a = interpolate_poses(gt, rows["match_t_us"])
-    b = interpolate_poses(gt, rows["query_t_us"])
-    c, s = np.cos(a["yaw_rad"]), np.sin(a["yaw_rad"])
-    dx, dy = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
-    ex = rows["dx_m"] - (c * dx + s * dy)
-    ey = rows["dy_m"] - (-s * dx + c * dy)
+    gt_x, gt_y = _gt_offset_xy(gt, rows["match_t_us"], rows["query_t_us"])
+    ex, ey = rows["dx_m"] - gt_x, rows["dy_m"] - gt_y
     return -ex * np.sin(rows["ridge_yaw_rad"]) + ey * np.cos(rows["ridge_yaw_rad"])
 
 
@@ -242,10 +248,7 @@ def place_reuse_metrics(
     r = reuses[inside]
     if r.size == 0:
         return out
-    a, b = interpolate_poses(gt, r["place_t_us"]), interpolate_poses(gt, r["t_us"])
-    c, s_ = np.cos(a["yaw_rad"]), np.sin(a["yaw_rad"])
-    dx, dy = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
-    gt_x, gt_y = c * dx + s_ * dy, -s_ * dx + c * dy  # ground truth in the place's frame
+    gt_x, gt_y = _gt_offset_xy(gt, r["place_t_us"], r["t_us"])  # in the place's frame
     err = np.hypot(r["dx_m"] - gt_x, r["dy_m"] - gt_y)
     out["place_reuse_false"] = int(np.count_nonzero(err > distance_m))
     out["place_reuse_error_median_m"] = float(np.median(err))
