@@ -179,14 +179,12 @@ class Isam2Store:
         place ``q``'s pose in place ``m``'s frame is ``rel`` to ``across_sigma_m`` across the
         direction ``ridge_yaw_rad`` (match frame) and to the heading sigma in yaw; along the
         ridge the position is free (``_FREE_SIGMA_M``)."""
-        # covariance in the match frame, then in the query frame (the factor's error is there)
-        c, s = np.cos(ridge_yaw_rad), np.sin(ridge_yaw_rad)
+        # the factor's error is in the query's frame, where the ridge runs at its yaw - rel yaw
+        yaw = ridge_yaw_rad - rel[2]
+        c, s = np.cos(yaw), np.sin(yaw)
         axes = np.array([[c, -s], [s, c]])  # columns: along, across
-        cov_match = axes @ np.diag([_FREE_SIGMA_M**2, across_sigma_m**2]) @ axes.T
-        c, s = np.cos(rel[2]), np.sin(rel[2])
-        to_query = np.array([[c, s], [-s, c]])
         cov = np.zeros((3, 3))
-        cov[:2, :2] = to_query @ cov_match @ to_query.T
+        cov[:2, :2] = axes @ np.diag([_FREE_SIGMA_M**2, across_sigma_m**2]) @ axes.T
         cov[2, 2] = self._heading_sigmas[2] ** 2
         noise = robust_noise(*self._robust, gtsam.noiseModel.Gaussian.Covariance(cov))
         factors.add(gtsam.BetweenFactorPose2(X(m), X(q), gtsam.Pose2(*rel), noise))

@@ -303,9 +303,9 @@ class IcpLoopVerifier:
             return VerificationResult(False, f"correction {deg:.1f} deg too large", **out)
         if ambiguity > self.max_ambiguity:  # False for NaN (no search)
             reason = f"ambiguous place: {ambiguity:.2f}"
-            if self.heading_only and self._on_ridge(rel, corr, seed, cov_xy, gate_m):
-                across_m = ridge_axes(cov_xy)[0]
-                reason = f"ridge, {across_m:.2f} m across ({reason})"
+            axes = ridge_axes(cov_xy) if cov_xy is not None else None
+            if self.heading_only and self._on_ridge(rel, seed, axes, gate_m):
+                reason = f"ridge, {axes[0]:.2f} m across ({reason})"
                 return VerificationResult(False, reason, heading_only=True, ridge=True, **out)
         elif out["correction_m"] > gate_m:
             reason = f"correction {out['correction_m']:.2f} m > gate {gate_m:.2f} m"
@@ -321,24 +321,22 @@ class IcpLoopVerifier:
     def _on_ridge(
         self,
         rel: np.ndarray,
-        corr: np.ndarray,
         seed: np.ndarray,
-        cov_xy: np.ndarray | None,
+        axes: tuple[float, float, float] | None,
         gate_m: float,
     ) -> bool:
-        """True when an ambiguous registration ``rel`` (correction ``corr`` from ``seed``, in the
-        seed's frame; near-best covariance ``cov_xy``, match frame) fixes the position across
+        """True when an ambiguous registration ``rel`` from ``seed`` (both in the match frame),
+        whose near-best spread has the :func:`ridge_axes` ``axes``, fixes the position across
         its ridge (module docstring)."""
-        if self.ridge_max_sigma_m <= 0 or cov_xy is None:
+        if self.ridge_max_sigma_m <= 0 or axes is None:
             return False
-        across_m, _, yaw = ridge_axes(cov_xy)
+        across_m, _, yaw = axes
         if across_m > self.ridge_max_sigma_m:
             return False
         normal = np.array([-np.sin(yaw), np.cos(yaw)])  # across the ridge, match frame
-        c, s = np.cos(seed[2]), np.sin(seed[2])
-        corr_match = np.array([c * corr[0] - s * corr[1], s * corr[0] + c * corr[1]])
+        moved = np.asarray(rel[:2]) - np.asarray(seed[:2])  # the correction, match frame
         return bool(
-            abs(corr_match @ normal) <= gate_m and abs(rel[:2] @ normal) <= self.max_separation_m
+            abs(moved @ normal) <= gate_m and abs(rel[:2] @ normal) <= self.max_separation_m
         )
 
 

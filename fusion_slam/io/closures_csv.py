@@ -77,6 +77,9 @@ def closure_from_row(row: Mapping[str, str | None]) -> ClosureDecision:
         value = row.get(key)
         return float(value) if value not in (None, "") else float("nan")
 
+    def flag(key: str) -> bool:  # an optional 0/1 column (absent: False)
+        return str(row.get(key, "0")).strip().lower() in ("1", "true")
+
     accepted = str(row["accepted"]).strip().lower()
     if accepted not in ("0", "1", "true", "false"):
         raise ValueError(f"accepted must be 0/1, got {row['accepted']!r}")
@@ -95,8 +98,8 @@ def closure_from_row(row: Mapping[str, str | None]) -> ClosureDecision:
         dyaw_rad=num("dyaw_rad"),
         correction_m=num("correction_m"),
         ambiguity=num("ambiguity"),
-        heading_only=str(row.get("heading_only", "0")).strip().lower() in ("1", "true"),
-        ridge=str(row.get("ridge", "0")).strip().lower() in ("1", "true"),
+        heading_only=flag("heading_only"),
+        ridge=flag("ridge"),
         sigma_across_m=num("sigma_across_m"),
         sigma_along_m=num("sigma_along_m"),
         ridge_yaw_rad=num("ridge_yaw_rad"),
