@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from naive_radar_velocity import ransac_inliers_numpy
 
 from fusion_slam import FusionSlamError
 from fusion_slam.config import ConfigError, OdometryConfig
 from fusion_slam.graph.radar_velocity import (
     RadarVelocityEstimator,
+    _ransac_inliers,
     check_extrinsic,
     median_heading_speed,
 )
@@ -40,6 +42,31 @@ def static_scene(
 def estimator(**kw) -> RadarVelocityEstimator:
     extrinsic = kw.pop("radar_to_body", RADAR_TO_BODY_FORWARD)
     return RadarVelocityEstimator.from_config(OdometryConfig(**kw), extrinsic)
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_ransac_kernel_matches_numpy_twin(dims):
+    """The numba MSAC kernel and its numpy twin return the same inlier mask on 1,000 frames of
+    5-80 detections with 0-60 % outliers, in 2D and 3D, including degenerate minimal sets."""
+    rng = np.random.default_rng(dims)
+    differing = 0
+    for trial in range(1000):
+        n = int(rng.integers(5, 81))
+        pts = rng.normal(size=(n, 3)) * [4.0, 4.0, 1.0] + [0.0, 5.0, 0.0]
+        if trial % 50 == 0:
+            pts[:, 2] = 0.0  # no elevation spread: 3D minimal sets are degenerate
+        units = (pts / np.linalg.norm(pts, axis=1, keepdims=True))[:, :dims]
+        v = rng.normal(size=dims)
+        dop = -(units @ v) + rng.normal(0, 0.03, n)
+        n_out = int(rng.integers(0, int(0.6 * n) + 1))
+        dop[:n_out] = rng.uniform(-4, 4, n_out)
+        idx = np.argsort(rng.random((60, n)), axis=1)[:, :dims]
+        got = _ransac_inliers(units, dop, idx, 0.15)
+        want = ransac_inliers_numpy(units, dop, idx, 0.15)
+        assert got.dtype == np.bool_ and got.shape == (n,)
+        differing += int(not np.array_equal(got, want))
+    # a detection exactly at the threshold may flip between lstsq and the normal equations
+    assert differing <= 2
 
 
 def test_median_sign_forward_flight_gives_positive_speed():

@@ -27,8 +27,10 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from fusion_slam import FusionSlamError
+from fusion_slam._jit import NJIT
 from fusion_slam.config.odometry import OdometryConfig
 
 log = logging.getLogger(__name__)
@@ -121,27 +123,125 @@ def ransac_ego_velocity(
 ) -> np.ndarray:
     """RANSAC (MSAC scoring) over minimal sets of ``dims`` detections: the inlier mask (n,).
 
-    Vectorised: all minimal systems are solved at once; the best hypothesis is refined twice by
-    least squares on its inliers.
+    ``iterations`` minimal sets of distinct detections are drawn from ``rng``; each is solved
+    exactly, scored by ``sum(min(r^2, threshold^2))`` over every detection, and the best
+    hypothesis is refined twice by least squares on its inliers (numba kernel
+    :func:`_ransac_inliers`; its numpy twin is ``tests/naive_radar_velocity.py``).
     """
     n, dims = units.shape
     idx = np.argsort(rng.random((iterations, n)), axis=1)[:, :dims]
-    a = -units[idx]  # (k, dims, dims)
-    b = doppler_m_s[idx]  # (k, dims)
-    det = np.linalg.det(a)
-    ok = np.abs(det) > 1e-3
-    if not np.any(ok):
-        return np.zeros(n, dtype=bool)
-    v = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]  # (k', dims)
-    resid = doppler_m_s[None, :] + v @ units.T  # (k', n)
-    cost = np.minimum(resid**2, threshold_m_s**2).sum(axis=1)
-    best = v[int(np.argmin(cost))]
-    inliers = np.abs(doppler_m_s + units @ best) < threshold_m_s
-    for _ in range(2):
-        if inliers.sum() < dims:
+    return _ransac_inliers(
+        np.ascontiguousarray(units, dtype=np.float64),
+        np.ascontiguousarray(doppler_m_s, dtype=np.float64),
+        np.ascontiguousarray(idx, dtype=np.int64),
+        float(threshold_m_s),
+    )
+
+
+@njit(**NJIT)
+def _condition(sym: np.ndarray) -> float:
+    """2-norm condition number of a symmetric positive semi-definite matrix (its largest over its
+    smallest eigenvalue; inf when singular): ``np.linalg.cond`` without the SVD's overhead."""
+    ev = np.linalg.eigvalsh(sym)
+    if not ev[0] > 0.0:
+        return np.inf
+    return ev[-1] / ev[0]
+
+
+@njit(**NJIT)
+def _solve_small(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> float:
+    """Solve ``a x = b`` (d <= 3) in place by Gaussian elimination with partial pivoting (as
+    LAPACK's getrf / getrs); ``a`` and ``b`` are overwritten. Returns det(a) (0: singular, x
+    untouched)."""
+    d = a.shape[0]
+    det = 1.0
+    for c in range(d):
+        p = c
+        for r in range(c + 1, d):
+            if abs(a[r, c]) > abs(a[p, c]):
+                p = r
+        if a[p, c] == 0.0:
+            return 0.0
+        if p != c:
+            det = -det
+            for j in range(d):
+                a[c, j], a[p, j] = a[p, j], a[c, j]
+            b[c], b[p] = b[p], b[c]
+        det *= a[c, c]
+        for r in range(c + 1, d):
+            f = a[r, c] / a[c, c]
+            for j in range(c, d):
+                a[r, j] -= f * a[c, j]
+            b[r] -= f * b[c]
+    for r in range(d - 1, -1, -1):
+        acc = b[r]
+        for j in range(r + 1, d):
+            acc -= a[r, j] * x[j]
+        x[r] = acc / a[r, r]
+    return det
+
+
+@njit(**NJIT)
+def _ransac_inliers(
+    units: np.ndarray, doppler: np.ndarray, idx: np.ndarray, threshold: float
+) -> np.ndarray:
+    """MSAC over the minimal sets ``idx`` (k, d) of ``doppler = -units @ v``; the inlier mask (n,)
+    of the best hypothesis after two least-squares refits on its inliers (all False when every
+    minimal set is degenerate, |det| <= 1e-3)."""
+    n, d = units.shape
+    k = idx.shape[0]
+    thr2 = threshold * threshold
+    a = np.empty((d, d))
+    rhs = np.empty(d)
+    v = np.empty(d)
+    best = np.zeros(d)
+    best_cost = np.inf
+    found = False
+    for h in range(k):
+        for r in range(d):
+            for c in range(d):
+                a[r, c] = -units[idx[h, r], c]
+            rhs[r] = doppler[idx[h, r]]
+        det = _solve_small(a, rhs, v)
+        if not abs(det) > 1e-3:
+            continue
+        cost = 0.0
+        for i in range(n):
+            res = doppler[i]
+            for c in range(d):
+                res += v[c] * units[i, c]
+            cost += min(res * res, thr2)
+        if cost < best_cost:
+            best_cost = cost
+            best[:] = v
+            found = True
+    inliers = np.zeros(n, dtype=np.bool_)
+    if not found:
+        return inliers
+    for refit in range(3):
+        m = 0
+        for i in range(n):
+            res = doppler[i]
+            for c in range(d):
+                res += best[c] * units[i, c]
+            inliers[i] = abs(res) < threshold
+            m += inliers[i]
+        if refit == 2 or m < d:
             break
-        best = fit_ego_velocity(units[inliers], doppler_m_s[inliers])
-        inliers = np.abs(doppler_m_s + units @ best) < threshold_m_s
+        # least squares on the inliers: (A^T A) v = A^T doppler with A = -units[inliers]
+        for r in range(d):
+            rhs[r] = 0.0
+            for c in range(d):
+                a[r, c] = 0.0
+        for i in range(n):
+            if inliers[i]:
+                for r in range(d):
+                    rhs[r] -= units[i, r] * doppler[i]
+                    for c in range(d):
+                        a[r, c] += units[i, r] * units[i, c]
+        if _solve_small(a, rhs, v) == 0.0:
+            break
+        best[:] = v
     return inliers
 
 
@@ -250,7 +350,7 @@ class RadarVelocityEstimator:
         dims = 3 if self.fit_3d else 2
         if dims == 3:
             u3 = lines_of_sight(pts[usable], 3)
-            if np.linalg.cond(u3.T @ u3) > _MAX_CONDITION_3D:
+            if _condition(u3.T @ u3) > _MAX_CONDITION_3D:
                 log.debug("no elevation spread in this frame: 2D fit instead of 3D")
                 dims = 2
         units = lines_of_sight(pts[usable], dims)
@@ -262,7 +362,7 @@ class RadarVelocityEstimator:
             return None
         a = -units[inl]
         ata = a.T @ a
-        if dims == 3 and np.linalg.cond(ata[:2, :2]) > _MAX_CONDITION:  # 2D: checked below
+        if dims == 3 and _condition(ata[:2, :2]) > _MAX_CONDITION:  # 2D: checked below
             return None
         # 3D: the prior vz ~ N(0, vertical_speed_sigma_m_s^2) in the normal equations, in units
         # of the Doppler variance (a frame with little elevation spread falls back on the prior)
@@ -272,7 +372,7 @@ class RadarVelocityEstimator:
             if dims == 3:
                 prior[2, 2] = s2 / self.vertical_speed_sigma_m_s**2
             normal = ata + prior
-            if np.linalg.cond(normal) > _MAX_CONDITION:
+            if _condition(normal) > _MAX_CONDITION:
                 return None
             v = np.linalg.solve(normal, a.T @ d[inl])
             resid = d + units @ v
