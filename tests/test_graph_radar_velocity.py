@@ -10,7 +10,9 @@ from fusion_slam import FusionSlamError
 from fusion_slam.config import ConfigError, OdometryConfig
 from fusion_slam.graph.radar_velocity import (
     RadarVelocityEstimator,
+    _condition,
     _ransac_inliers,
+    _solve_small,
     check_extrinsic,
     median_heading_speed,
 )
@@ -67,6 +69,24 @@ def test_ransac_kernel_matches_numpy_twin(dims):
         differing += int(not np.array_equal(got, want))
     # a detection exactly at the threshold may flip between lstsq and the normal equations
     assert differing <= 2
+
+
+def test_small_linear_algebra_kernels_match_numpy():
+    """``_condition`` is ``np.linalg.cond`` of a symmetric PSD matrix (inf when singular);
+    ``_solve_small`` is ``np.linalg.solve`` and its return value ``np.linalg.det``."""
+    rng = np.random.default_rng(7)
+    for dims in (2, 3):
+        for _ in range(200):
+            a = rng.normal(size=(dims + 3, dims)) * rng.uniform(0.01, 10, dims)
+            sym = a.T @ a
+            assert _condition(sym) == pytest.approx(np.linalg.cond(sym), rel=1e-8)
+            m, b = rng.normal(size=(dims, dims)), rng.normal(size=dims)
+            x = np.empty(dims)
+            det = _solve_small(m.copy(), b.copy(), x)
+            assert det == pytest.approx(np.linalg.det(m), rel=1e-9)
+            np.testing.assert_allclose(x, np.linalg.solve(m, b), rtol=1e-8, atol=1e-10)
+        assert _condition(np.zeros((dims, dims))) == np.inf
+        assert _solve_small(np.zeros((dims, dims)), np.ones(dims), np.empty(dims)) == 0.0
 
 
 def test_median_sign_forward_flight_gives_positive_speed():
