@@ -7,6 +7,7 @@ import pytest
 
 from fusion_slam.frontends.encoding import (
     RadarEncoder,
+    _sorted_unique,
     encode_dvs,
     pool_index,
     radar_image_indices,
@@ -128,3 +129,12 @@ def test_radar_without_period_holds_until_the_next_frame() -> None:
 def test_radar_period_must_be_positive() -> None:
     with pytest.raises(FrontendError, match="radar_frame_period_us"):
         RadarEncoder(15, 30, 10.0, 10.0, 5000, 0)
+
+
+def test_sorted_unique_is_numpy_unique():
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 2, 7, 1000):
+        keys = rng.integers(0, max(n // 3, 1), n, dtype=np.int64)
+        got = _sorted_unique(keys)
+        np.testing.assert_array_equal(got, np.unique(keys))
+        assert got.dtype == np.int64

@@ -35,9 +35,21 @@ from fusion_slam.frontends.errors import FrontendError
 from fusion_slam.types import RadarFrame
 
 
+def _sorted_unique(keys: np.ndarray) -> np.ndarray:
+    """``np.unique(keys)`` of a 1D integer array by one sort (numpy 2's hashing ``unique`` is ~8x
+    slower on the 10^2-10^4 keys of one chunk)."""
+    s = np.sort(keys)
+    if s.size < 2:
+        return s
+    keep = np.empty(s.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(s[1:], s[:-1], out=keep[1:])
+    return s[keep]
+
+
 def _csr_from_keys(keys: np.ndarray, n_inputs: int, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
     """Unique ``bin * n_inputs + index`` keys -> (indptr, indices)."""
-    keys = np.unique(keys)
+    keys = _sorted_unique(keys)
     bins = keys // n_inputs
     indices = (keys - bins * n_inputs).astype(np.int64)
     indptr = np.searchsorted(bins, np.arange(n_bins + 1), side="left").astype(np.int64)
@@ -91,7 +103,7 @@ def radar_image_indices(
     qy = np.floor((height - 1) * y[keep] / max_y_m).astype(np.int64)
     qx = np.clip(qx, 0, width - 1)  # guards float rounding at the upper edge
     qy = np.clip(qy, 0, height - 1)
-    return np.unique(qy * width + qx)
+    return _sorted_unique(qy * width + qx)
 
 
 class RadarEncoder:
