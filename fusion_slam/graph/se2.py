@@ -28,7 +28,9 @@ def check_covariance(
     if not np.all(np.isfinite(cov)):
         raise error(f"{what} contains NaN or inf")
     sym = 0.5 * (cov + cov.T)
-    if not np.allclose(sym, cov, rtol=1e-6, atol=1e-12):
+    # np.allclose(sym, cov, rtol=1e-6, atol=1e-12) without its overhead (a hot path: every
+    # radar velocity and odometry covariance passes here)
+    if not np.all(np.abs(sym - cov) <= 1e-12 + 1e-6 * np.abs(cov)):
         raise error(f"{what} is not symmetric")
     if np.linalg.eigvalsh(sym).min() <= 0.0:
         raise error(f"{what} is not positive definite")
