@@ -23,6 +23,7 @@ term is removed with the gyro yaw rate.
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass, field
 
@@ -136,6 +137,16 @@ def ransac_ego_velocity(
         np.ascontiguousarray(idx, dtype=np.int64),
         float(threshold_m_s),
     )
+
+
+@functools.lru_cache(maxsize=512)
+def _minimal_sets(n: int, dims: int, iterations: int, seed: int) -> np.ndarray:
+    """The (iterations, dims) minimal sets :func:`ransac_ego_velocity` draws for ``n``
+    detections from ``np.random.default_rng(seed)`` (cached: read-only)."""
+    rng = np.random.default_rng(seed)
+    idx = np.ascontiguousarray(np.argsort(rng.random((iterations, n)), axis=1)[:, :dims])
+    idx.flags.writeable = False
+    return idx.astype(np.int64, copy=False)
 
 
 @njit(**NJIT)
@@ -348,15 +359,15 @@ class RadarVelocityEstimator:
         self, pts: np.ndarray, dop: np.ndarray, usable: np.ndarray, n_total: int, wz: float
     ) -> VelocityMeasurement | None:
         dims = 3 if self.fit_3d else 2
-        if dims == 3:
-            u3 = lines_of_sight(pts[usable], 3)
-            if _condition(u3.T @ u3) > _MAX_CONDITION_3D:
-                log.debug("no elevation spread in this frame: 2D fit instead of 3D")
-                dims = 2
-        units = lines_of_sight(pts[usable], dims)
+        u3 = lines_of_sight(pts[usable], 3)
+        if dims == 3 and _condition(u3.T @ u3) > _MAX_CONDITION_3D:
+            log.debug("no elevation spread in this frame: 2D fit instead of 3D")
+            dims = 2
+        units = np.ascontiguousarray(u3[:, :dims])
         d = dop[usable]
-        rng = np.random.default_rng(self.seed)
-        inl = ransac_ego_velocity(units, d, self.ransac_iterations, self.ransac_threshold_m_s, rng)
+        # every frame draws from a generator seeded alike: the minimal sets depend on n only
+        idx = _minimal_sets(d.size, dims, self.ransac_iterations, self.seed)
+        inl = _ransac_inliers(units, d, idx, float(self.ransac_threshold_m_s))
         m = int(inl.sum())
         if m < max(self.min_detections, dims + 1) or m / d.size < self.min_inlier_ratio:
             return None
