@@ -12,7 +12,7 @@ from helpers import graph_config
 from test_graph_pose_graph import ODO_SIGMAS, in_first_frame, odometry, scan, truth_loop
 
 from fusion_slam.config import ConfigError, GraphConfig
-from fusion_slam.graph.correlative import CorrelativeError, correlative_search
+from fusion_slam.graph.correlative import CorrelativeError, correlative_search, likelihood_field
 from fusion_slam.graph.isam2_store import Isam2Store
 from fusion_slam.graph.loop_verify import IcpLoopVerifier, relative_pose, ridge_axes
 from fusion_slam.graph.pose_graph import GtsamBackend
@@ -75,6 +75,50 @@ def test_search_recovers_a_known_relative_pose():
     assert abs(wrap_angle(res.best_xyyaw[2] - truth[2])) < math.radians(1.5)
     assert res.best_score > 0.6
     assert res.ambiguity < 0.8  # a room with a box is one place
+
+
+def brute_force_best(src, dst, seed, window_m, yaws, res):
+    """Best mean field score over every translation of the search grid within ``window_m`` of
+    the seed, at each rotation of ``yaws``, summed point by point (no FFT)."""
+    pad = 3.0 * res
+    lo, hi = dst.min(axis=0), dst.max(axis=0)
+    origin = lo - pad
+    shape = tuple(np.ceil((hi + pad - origin) / res).astype(int) + 1)
+    field = likelihood_field(dst, origin, shape, res, res)
+    best = -1.0
+    for yaw in yaws:
+        c, s = math.cos(yaw), math.sin(yaw)
+        moved = src @ np.array([[c, s], [-s, c]])
+        s_origin = np.floor(moved.min(axis=0) / res) * res
+        cells = np.floor((moved - s_origin) / res).astype(int)
+        # translations t = origin - s_origin + k res put raster cell u on field cell u + k
+        k0 = np.ceil((seed[:2] - window_m - origin + s_origin) / res - 1e-9).astype(int)
+        k1 = np.floor((seed[:2] + window_m - origin + s_origin) / res + 1e-9).astype(int)
+        for kx in range(k0[0], k1[0] + 1):
+            for ky in range(k0[1], k1[1] + 1):
+                f = cells + [kx, ky]
+                ok = np.all((f >= 0) & (f < shape), axis=1)
+                best = max(best, field[f[ok, 0], f[ok, 1]].sum() / src.shape[0])
+    return best
+
+
+def test_search_scores_are_the_direct_sums_over_the_window():
+    """The FFT correlation (circular, shorter than the linear length) gives the same best score
+    as summing the field point by point over every translation of the window, including
+    windows that reach past the target's edges."""
+    rng = np.random.default_rng(11)
+    room = sample_segments(ROOM, 0.1, rng)
+    for seed in ([1.0, 0.5, 0.1], [6.0, 4.5, -0.2], [11.0, 8.0, 0.0]):
+        seed = np.array(seed)
+        src = in_frame(room, seed)[rng.random(room.shape[0]) < 0.5]
+        src = src + rng.normal(0, 0.02, src.shape)
+        yaw_window, yaw_step = math.radians(4.0), math.radians(2.0)
+        found = search(src, room, seed, window_m=1.5, yaw_window_rad=yaw_window,
+                       yaw_step_rad=yaw_step)  # fmt: skip
+        yaws = seed[2] + yaw_step * np.arange(-2, 3)
+        res = GraphConfig().loop.search_resolution_m
+        want = brute_force_best(src, room, seed, 1.5, yaws, res)
+        assert found.best_score == pytest.approx(want, rel=1e-9, abs=1e-12)
 
 
 def test_parallel_aisles_are_ambiguous_places():

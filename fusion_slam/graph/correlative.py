@@ -127,29 +127,40 @@ def correlative_search(
         [np.floor((m - o) / resolution_m).max(axis=0) + 1 for m, o in zip(moved_all, s_origins)],
         axis=0,
     ).astype(int)
-    # linear correlation by FFT; the field's transform is shared by every rotation
+    # corr[m] (linear correlation) places raster cell u on field cell m - (s_shape - 1) + u:
+    # translation t = origin - s_origin + (m - s_shape + 1) * resolution (the half-cell offsets
+    # cancel); per rotation, the rows / columns of the window around the seed
     full = np.array(shape) + s_shape - 1
-    fast = tuple(sp_fft.next_fast_len(int(n), real=True) for n in full)
-    field_f = sp_fft.rfft2(field, fast)
-    best_per_yaw = []  # (score window, tx, ty, yaw) per rotation
-    for yaw, moved, s_origin in zip(yaws, moved_all, s_origins):
-        cells = np.floor((moved - s_origin) / resolution_m).astype(np.int64)
-        # the raster flipped in both axes, so that the convolution is a correlation
-        flat = (s_shape[0] - 1 - cells[:, 0]) * s_shape[1] + (s_shape[1] - 1 - cells[:, 1])
-        raster = np.bincount(flat, minlength=s_shape[0] * s_shape[1]).reshape(s_shape)
-        corr = sp_fft.irfft2(field_f * sp_fft.rfft2(raster, fast), fast)[: full[0], : full[1]]
-        # corr[m] places raster cell u on field cell m - (s_shape - 1) + u: translation t =
-        # origin - s_origin + (m - s_shape + 1) * resolution (the half-cell offsets cancel)
+    spans = []  # (rotation, tx, ty, ix, iy) per rotation whose window is not empty
+    for r, s_origin in enumerate(s_origins):
         tx = origin[0] - s_origin[0] + (np.arange(full[0]) - s_shape[0] + 1) * resolution_m
         ty = origin[1] - s_origin[1] + (np.arange(full[1]) - s_shape[1] + 1) * resolution_m
         ix = np.flatnonzero(np.abs(tx - seed[0]) <= window_m)
         iy = np.flatnonzero(np.abs(ty - seed[1]) <= window_m)
-        if ix.size == 0 or iy.size == 0:
-            continue
-        window = corr[ix[0] : ix[-1] + 1, iy[0] : iy[-1] + 1] / n_src
-        best_per_yaw.append((window, tx[ix], ty[iy], float(yaw)))
-    if not best_per_yaw:
+        if ix.size and iy.size:
+            spans.append((r, tx, ty, ix, iy))
+    if not spans:
         raise CorrelativeError("the search window does not overlap the target submap")
+    # The correlation by FFT is circular: with length L per axis, index m also receives the
+    # linear terms m + jL. Only the window's rows a..b are read, so L > max(full - 1 - a, b)
+    # keeps them exact (the rest of the output is never looked at): about 2 / 3 of the
+    # linear length per axis. The field's transform is shared by every rotation.
+    need = [
+        max(max(int(full[ax]) - int(sp[3 + ax][0]), int(sp[3 + ax][-1]) + 1) for sp in spans)
+        for ax in (0, 1)
+    ]
+    lengths = [max(n, int(shape[ax]), int(s_shape[ax])) for ax, n in enumerate(need)]
+    fast = tuple(sp_fft.next_fast_len(n, real=True) for n in lengths)
+    field_f = sp_fft.rfft2(field, fast)
+    best_per_yaw = []  # (score window, tx, ty, yaw) per rotation
+    for r, tx, ty, ix, iy in spans:
+        cells = np.floor((moved_all[r] - s_origins[r]) / resolution_m).astype(np.int64)
+        # the raster flipped in both axes, so that the convolution is a correlation
+        flat = (s_shape[0] - 1 - cells[:, 0]) * s_shape[1] + (s_shape[1] - 1 - cells[:, 1])
+        raster = np.bincount(flat, minlength=s_shape[0] * s_shape[1]).reshape(s_shape)
+        corr = sp_fft.irfft2(field_f * sp_fft.rfft2(raster, fast), fast)
+        window = corr[ix[0] : ix[-1] + 1, iy[0] : iy[-1] + 1] / n_src
+        best_per_yaw.append((window, tx[ix], ty[iy], float(yaws[r])))
     # best overall
     k_best = int(np.argmax([m[0].max() for m in best_per_yaw]))
     scores, tx, ty, yaw = best_per_yaw[k_best]
