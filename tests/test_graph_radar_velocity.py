@@ -15,6 +15,7 @@ from fusion_slam.graph.radar_velocity import (
     _solve_small,
     check_extrinsic,
     median_heading_speed,
+    ransac_ego_velocity,
 )
 from fusion_slam.types import RADAR_DETECTION_DTYPE, RADAR_TO_BODY_FORWARD, empty_detections
 
@@ -69,6 +70,14 @@ def test_ransac_kernel_matches_numpy_twin(dims):
         differing += int(not np.array_equal(got, want))
     # a detection exactly at the threshold may flip between lstsq and the normal equations
     assert differing <= 2
+
+
+def test_ransac_with_fewer_detections_than_unknowns_finds_no_inliers():
+    rng = np.random.default_rng(0)
+    for dims in (2, 3):
+        units = rng.normal(size=(dims - 1, dims))
+        inl = ransac_ego_velocity(units, np.zeros(dims - 1), 60, 0.15, rng)
+        assert inl.shape == (dims - 1,) and not inl.any()
 
 
 def test_small_linear_algebra_kernels_match_numpy():

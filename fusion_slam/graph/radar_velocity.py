@@ -198,9 +198,12 @@ def _ransac_inliers(
 ) -> np.ndarray:
     """MSAC over the minimal sets ``idx`` (k, d) of ``doppler = -units @ v``; the inlier mask (n,)
     of the best hypothesis after two least-squares refits on its inliers (all False when every
-    minimal set is degenerate, |det| <= 1e-3)."""
+    minimal set is degenerate, |det| <= 1e-3, or there are fewer than d detections or fewer than
+    d indices per set)."""
     n, d = units.shape
     k = idx.shape[0]
+    if n < d or idx.shape[1] < d:
+        return np.zeros(n, dtype=np.bool_)
     thr2 = threshold * threshold
     a = np.empty((d, d))
     rhs = np.empty(d)
