@@ -208,7 +208,7 @@ def recall_with_reuse(run_dir: Path) -> dict:
     """Loop-closure recall counting place re-uses (see the module docstring), from a run
     folder's trajectory.tum, loop_closures.csv, place_reuse.csv and ground_truth.tum."""
     from fusion_slam.eval.align import interpolate_poses, positions
-    from fusion_slam.eval.closures import closure_table, ground_truth_revisits
+    from fusion_slam.eval.closures import closure_table, ground_truth_revisits, gt_offset_xy
     from fusion_slam.eval.report import read_closures, read_place_reuses, read_trajectory
 
     gt = read_trajectory(run_dir / "ground_truth.tum")
@@ -231,11 +231,8 @@ def recall_with_reuse(run_dir: Path) -> dict:
         joined_t.append(np.maximum(acc["query_t_us"], acc["match_t_us"])[true])
     n_reuse_true = 0
     if reuses is not None and reuses.size:
-        a = interpolate_poses(gt, reuses["place_t_us"])
-        b = interpolate_poses(gt, reuses["t_us"])
-        c, s = np.cos(a["yaw_rad"]), np.sin(a["yaw_rad"])
-        dx, dy = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
-        err = np.hypot(reuses["dx_m"] - (c * dx + s * dy), reuses["dy_m"] - (-s * dx + c * dy))
+        gt_x, gt_y = gt_offset_xy(gt, reuses["place_t_us"], reuses["t_us"])
+        err = np.hypot(reuses["dx_m"] - gt_x, reuses["dy_m"] - gt_y)
         good = err <= CLOSURE_DISTANCE_M
         n_reuse_true = int(np.count_nonzero(good))
         joined_t.append(reuses["t_us"][good])

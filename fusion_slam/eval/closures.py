@@ -203,7 +203,7 @@ def loop_closure_metrics(
     return out
 
 
-def _gt_offset_xy(
+def gt_offset_xy(
     gt: np.ndarray, frame_t_us: np.ndarray, t_us: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ground-truth position (x, y, m) at ``t_us`` in the ground-truth frame at ``frame_t_us``."""
@@ -216,7 +216,7 @@ def _gt_offset_xy(
 def _across_error_m(gt: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """Measured minus ground-truth position of the query in the match's frame, across each
     row's ridge (m)."""
-    gt_x, gt_y = _gt_offset_xy(gt, rows["match_t_us"], rows["query_t_us"])
+    gt_x, gt_y = gt_offset_xy(gt, rows["match_t_us"], rows["query_t_us"])
     ex, ey = rows["dx_m"] - gt_x, rows["dy_m"] - gt_y
     return -ex * np.sin(rows["ridge_yaw_rad"]) + ey * np.cos(rows["ridge_yaw_rad"])
 
@@ -248,7 +248,7 @@ def place_reuse_metrics(
     r = reuses[inside]
     if r.size == 0:
         return out
-    gt_x, gt_y = _gt_offset_xy(gt, r["place_t_us"], r["t_us"])  # in the place's frame
+    gt_x, gt_y = gt_offset_xy(gt, r["place_t_us"], r["t_us"])  # in the place's frame
     err = np.hypot(r["dx_m"] - gt_x, r["dy_m"] - gt_y)
     out["place_reuse_false"] = int(np.count_nonzero(err > distance_m))
     out["place_reuse_error_median_m"] = float(np.median(err))
