@@ -123,15 +123,12 @@ def _send_later(signum: int) -> None:
     exception is swallowed once more; the thread's signal reaches the handler when the main
     thread next checks for signals (should that still be inside the hook, the handler sends it
     once more)."""
-    go = threading.Event()
 
     def send() -> None:
-        go.wait()
         time.sleep(0.001)  # the main thread returns from the hook meanwhile
         os.kill(os.getpid(), signum)
 
     threading.Thread(target=send, daemon=True).start()
-    go.set()
 
 
 def received() -> int | None:
