@@ -33,8 +33,9 @@ its verdict. A proposal rejected as a place but registered well enters as a yaw-
 (``heading_only`` in the log: parallel aisles fix the relative heading, which is what gyro drift
 destroys); when its near-best poses lie along a ridge (a corridor) it is a *ridge* factor, which
 also fixes the position across the ridge (``ridge`` in the log, ``loop.ridge_max_sigma_m``).
-Accepted closures and heading factors enter with a robust noise model (DCS by default; measured on M3500 with 100 random false closures, plain L2, Huber and Cauchy ended
-15-39 m off, DCS, Geman-McClure and GNC-TLS stayed at the clean 1.18 m).
+Accepted closures and heading factors enter with a robust noise model (DCS by default; measured
+on M3500 with 100 random false closures, plain L2, Huber and Cauchy ended 15-39 m off, DCS,
+Geman-McClure and GNC-TLS stayed at the clean 1.18 m).
 
 :class:`GtsamBackend` composes three parts: the iSAM2 store (``fusion_slam.graph.isam2_store``:
 factors, estimate, batch pass, g2o edges), the closure gate (``fusion_slam.graph.closure_gate``:

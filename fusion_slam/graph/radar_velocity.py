@@ -130,23 +130,28 @@ def ransac_ego_velocity(
     :func:`_ransac_inliers`; its numpy twin is ``tests/naive_radar_velocity.py``).
     """
     n, dims = units.shape
-    idx = np.argsort(rng.random((iterations, n)), axis=1)[:, :dims]
     return _ransac_inliers(
         np.ascontiguousarray(units, dtype=np.float64),
         np.ascontiguousarray(doppler_m_s, dtype=np.float64),
-        np.ascontiguousarray(idx, dtype=np.int64),
+        _draw_minimal_sets(rng, n, dims, iterations),
         float(threshold_m_s),
     )
+
+
+def _draw_minimal_sets(rng: np.random.Generator, n: int, dims: int, iterations: int) -> np.ndarray:
+    """(iterations, dims) int64 sets of ``dims`` distinct indices below ``n`` (fewer columns
+    when ``n < dims``), each set the first ``dims`` of a random permutation drawn from ``rng``."""
+    order = np.argsort(rng.random((iterations, n)), axis=1)
+    return np.ascontiguousarray(order[:, :dims], dtype=np.int64)
 
 
 @functools.lru_cache(maxsize=512)
 def _minimal_sets(n: int, dims: int, iterations: int, seed: int) -> np.ndarray:
     """The (iterations, dims) minimal sets :func:`ransac_ego_velocity` draws for ``n``
     detections from ``np.random.default_rng(seed)`` (cached: read-only)."""
-    rng = np.random.default_rng(seed)
-    idx = np.ascontiguousarray(np.argsort(rng.random((iterations, n)), axis=1)[:, :dims])
+    idx = _draw_minimal_sets(np.random.default_rng(seed), n, dims, iterations)
     idx.flags.writeable = False
-    return idx.astype(np.int64, copy=False)
+    return idx
 
 
 @njit(**NJIT)
