@@ -145,12 +145,10 @@ def correlative_search(
     # linear terms m + jL. Only the window's rows a..b are read, so L > max(full - 1 - a, b)
     # keeps them exact (the rest of the output is never looked at): about 2 / 3 of the
     # linear length per axis. The field's transform is shared by every rotation.
-    need = [
-        max(max(int(full[ax]) - int(sp[3 + ax][0]), int(sp[3 + ax][-1]) + 1) for sp in spans)
-        for ax in (0, 1)
-    ]
-    lengths = [max(n, int(shape[ax]), int(s_shape[ax])) for ax, n in enumerate(need)]
-    fast = tuple(sp_fft.next_fast_len(n, real=True) for n in lengths)
+    first = np.array([(ix[0], iy[0]) for *_, ix, iy in spans]).min(axis=0)  # a per axis
+    last = np.array([(ix[-1], iy[-1]) for *_, ix, iy in spans]).max(axis=0)  # b per axis
+    lengths = np.max([full - first, last + 1, shape, s_shape], axis=0)
+    fast = tuple(sp_fft.next_fast_len(int(n), real=True) for n in lengths)
     field_f = sp_fft.rfft2(field, fast)
     best_per_yaw = []  # (score window, tx, ty, yaw) per rotation
     for r, tx, ty, ix, iy in spans:
