@@ -144,7 +144,8 @@ def correlative_search(
     # The correlation by FFT is circular: with length L per axis, index m also receives the
     # linear terms m + jL. Only the window's rows a..b are read, so L > max(full - 1 - a, b)
     # keeps them exact (the rest of the output is never looked at): about 2 / 3 of the
-    # linear length per axis. The field's transform is shared by every rotation.
+    # linear length per axis, and never shorter than the field or the raster (rfft2 would crop
+    # them). The field's transform is shared by every rotation.
     first = np.array([(ix[0], iy[0]) for *_, ix, iy in spans]).min(axis=0)  # a per axis
     last = np.array([(ix[-1], iy[-1]) for *_, ix, iy in spans]).max(axis=0)  # b per axis
     lengths = np.max([full - first, last + 1, shape, s_shape], axis=0)
