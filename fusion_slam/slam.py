@@ -289,7 +289,10 @@ class Slam:
         self._pending_meta = []
         started = time.perf_counter()
         view = code if self._view is None else self._view(code)
-        node = self.backend.add_keyframe(Keyframe(t_us, delta, np.asarray(cov), view, points))
+        bias_sigma = self.ekf.gyro_bias_sigma_rad_s
+        node = self.backend.add_keyframe(
+            Keyframe(t_us, delta, np.asarray(cov), view, points, gyro_bias_sigma_rad_s=bias_sigma)
+        )
         self._has_keyframe = True
         result.new_nodes.append(node)
         reused = not self.backend.keeps_keyframe(node)  # a re-used place: mapped already

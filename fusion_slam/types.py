@@ -262,6 +262,9 @@ class Keyframe:
     ``code``: the scaled place code at ``t_us`` (None when the modality has no code).
     ``points_xy_m`` (k, 2): radar detections observed since the previous keyframe, in the body
     frame of *this* keyframe (already moved there by the step function).
+    ``gyro_bias_sigma_rad_s``: the odometry's gyro-bias sigma at ``t_us`` (rad/s; 0 = unknown).
+    The bias turns every odometry edge the same way, which ``delta_cov`` (edges independent)
+    cannot say: over ``T`` seconds it adds up to ``sigma * T`` of heading, not ``sqrt(T)``.
     """
 
     t_us: int
@@ -269,6 +272,7 @@ class Keyframe:
     delta_cov: np.ndarray
     code: np.ndarray | None
     points_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    gyro_bias_sigma_rad_s: float = 0.0
 
 
 PLACE_REUSE_DTYPE = np.dtype(
@@ -318,3 +322,5 @@ class ClosureDecision:
     sigma_across_m: float = float("nan")  # registration's position sigma across its ridge (m)
     sigma_along_m: float = float("nan")  # ... and along it (m; equal: no ridge)
     ridge_yaw_rad: float = float("nan")  # the ridge's direction in the match's frame (rad)
+    sigma_yaw_rad: float = float("nan")  # the pair's relative heading sigma before it (rad)
+    yaw_spread_rad: float = float("nan")  # the registration's near-best yaw spread (rad)

@@ -294,3 +294,54 @@ def test_a_ridge_factor_moves_the_query_across_the_ridge_and_not_along_it():
     # the factor's information has the same null direction in the exported graph
     info = store.to_pose_graph().edges[-1]["info"]
     assert info[0, 0] < 1e-5 * info[1, 1]
+
+
+def room_pair(rng, turn_deg: float):
+    """A room seen from one pose and again ``turn_deg`` further round (scans, match frame truth)."""
+    match_pose = np.array([6.0, 4.5, 0.3])
+    query_pose = np.array([6.4, 4.2, 0.3 + math.radians(turn_deg)])
+    dst = in_frame(sample_segments(ROOM, 0.05, rng), match_pose)
+    src = in_frame(sample_segments(ROOM, 0.05, rng), query_pose)
+    return src, dst, relative_pose(match_pose, query_pose)
+
+
+def test_a_determined_turn_has_a_small_yaw_spread_and_a_flat_one_a_large():
+    """The near-best yaw spread: a few search steps for a room seen from a known turn, most of
+    the window for a featureless ring (every rotation scores alike)."""
+    src, dst, truth = room_pair(np.random.default_rng(4), 8.0)
+    room = search(src, dst, np.zeros(3), window_m=3.0, yaw_window_rad=math.radians(15))
+    assert abs(wrap_angle(room.best_xyyaw[2] - truth[2])) < math.radians(1.5)
+    assert room.yaw_spread_rad < math.radians(5)
+    angles = np.random.default_rng(6).uniform(-np.pi, np.pi, 400)
+    ring = 4.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    flat = search(ring, ring[::-1], np.zeros(3), window_m=1.0, yaw_window_rad=math.radians(15))
+    assert flat.yaw_spread_rad > math.radians(7)
+
+
+def test_the_gyro_bias_drift_widens_the_relative_heading_sigma():
+    """The logged relative heading sigma adds the gyro bias's drift (``sigma_b * dt``, dt since
+    the last heading fix) to the marginals, which treat odometry edges as independent; a bias
+    sigma of 0 (unknown) leaves the marginals alone."""
+    truth = truth_loop(1.2)
+    rng = np.random.default_rng(3)
+    scans = [scan(p, rng) for p in truth]
+    rel = odometry(truth, rng)
+    d = np.hypot(*(truth[:, None, :2] - truth[None, :, :2]).transpose(2, 0, 1))
+    q = truth.shape[0] - 1
+    m = int(np.argmin(d[q, : q - 60]))
+    step_s, bias_sigma = 0.5, 0.005
+
+    def sigma(bias: float) -> float:
+        b = GtsamBackend(GraphConfig())
+        cov = np.diag(ODO_SIGMAS**2)
+        for k in range(q + 1):
+            delta = np.zeros(3) if k == 0 else rel[k - 1]
+            t_us = int(k * step_s * 1e6)
+            b.add_keyframe(Keyframe(t_us, delta, cov, None, scans[k], gyro_bias_sigma_rad_s=bias))
+        b.add_proposals([Proposal(q, m, 0.9)])
+        return b.closure_log()[-1].sigma_yaw_rad
+
+    marginal = sigma(0.0)
+    drift = bias_sigma * (q - m) * step_s  # no fix since the match
+    assert 0 < marginal < drift
+    assert sigma(bias_sigma) == pytest.approx(math.hypot(marginal, drift), rel=1e-6)

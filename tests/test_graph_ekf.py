@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 
@@ -219,6 +220,22 @@ def test_keyframe_at_a_time_predicts_up_to_it():
     assert ekf.delta_since_keyframe(100_000)[0] == pytest.approx(0.2)
     delta, _ = ekf.take_keyframe(100_000)
     assert delta[0] == pytest.approx(0.2) and ekf.t_us == 100_000
+
+
+def test_the_bias_sigma_survives_keyframes_and_is_what_the_edges_lose():
+    """The gyro-bias sigma is the filter's and a keyframe does not reset it; the heading drift it
+    causes over a span is sigma_b * T, which the sum of independent edge variances underrates."""
+    ekf = RadarGyroEkf(CONFIG, RADAR_TO_BODY_FORWARD)
+    assert ekf.gyro_bias_sigma_rad_s == pytest.approx(CONFIG.initial_bias_sigma_rad_s)
+    yaw_var_sum = 0.0
+    for k in range(20):  # 20 keyframes, 1 s apart, no radar: the bias is never observed
+        t0 = k * 1_000_000
+        ekf.predict_gyro(np.arange(t0, t0 + 1_000_001, 5000), np.zeros(201))
+        _, cov = ekf.take_keyframe(t0 + 1_000_000)
+        yaw_var_sum += cov[2, 2]
+    sigma_b = ekf.gyro_bias_sigma_rad_s
+    assert sigma_b >= CONFIG.initial_bias_sigma_rad_s
+    assert math.sqrt(yaw_var_sum) < 0.5 * sigma_b * 20.0  # edges: ~sqrt(20) x one edge's
 
 
 def test_keyframes_compose_to_the_global_pose():

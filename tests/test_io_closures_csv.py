@@ -16,14 +16,15 @@ from fusion_slam.io.closures_csv import (
 )
 from fusion_slam.types import ClosureDecision
 
-# The file as the run logs have written it since ridge factors were logged (CRLF: csv module).
+# The file as the run logs have written it since the heading sigmas were logged (CRLF: csv module).
 GOLDEN = (
     "query,match,query_t_us,match_t_us,score,accepted,reason,fitness,rmse_m,dx_m,dy_m,dyaw_rad,"
-    "correction_m,ambiguity,heading_only,ridge,sigma_across_m,sigma_along_m,ridge_yaw_rad\r\n"
-    "3,1,3000,1000,0.71,1,ok,0.9,0.05,1.0,-2.5,0.1,0.2,0.5,0,0,0.11,0.12,0.3\r\n"
-    '4,0,4000,0,0.6,0,"gate, far",nan,nan,nan,nan,nan,nan,nan,0,0,nan,nan,nan\r\n'
-    "5,2,5000,2000,0.3333333333333333,0,heading,nan,nan,nan,nan,-0.25,nan,nan,1,1,0.2,1.5,-1.0"
-    "\r\n"
+    "correction_m,ambiguity,heading_only,ridge,sigma_across_m,sigma_along_m,ridge_yaw_rad,"
+    "sigma_yaw_rad,yaw_spread_rad\r\n"
+    "3,1,3000,1000,0.71,1,ok,0.9,0.05,1.0,-2.5,0.1,0.2,0.5,0,0,0.11,0.12,0.3,0.04,0.07\r\n"
+    '4,0,4000,0,0.6,0,"gate, far",nan,nan,nan,nan,nan,nan,nan,0,0,nan,nan,nan,nan,nan\r\n'
+    "5,2,5000,2000,0.3333333333333333,0,heading,nan,nan,nan,nan,-0.25,nan,nan,1,1,0.2,1.5,-1.0,"
+    "nan,nan\r\n"
 )
 
 
@@ -47,6 +48,8 @@ def _decisions() -> list[ClosureDecision]:
             sigma_across_m=0.11,
             sigma_along_m=0.12,
             ridge_yaw_rad=0.3,
+            sigma_yaw_rad=0.04,
+            yaw_spread_rad=0.07,
         ),
         ClosureDecision(4, 0, 4000, 0, 0.6, False, "gate, far"),
         ClosureDecision(
@@ -75,7 +78,7 @@ def test_written_bytes_are_the_known_layout(tmp_path):
 
 def test_columns_are_the_decision_fields_and_cover_the_table():
     assert CLOSURE_COLUMNS[: len(REQUIRED_COLUMNS)] == REQUIRED_COLUMNS
-    assert REQUIRED_COLUMNS[-1] == "accepted" and CLOSURE_COLUMNS[-1] == "ridge_yaw_rad"
+    assert REQUIRED_COLUMNS[-1] == "accepted" and CLOSURE_COLUMNS[-1] == "yaw_spread_rad"
     assert set(CLOSURE_DTYPE.names) <= set(CLOSURE_COLUMNS)
 
 

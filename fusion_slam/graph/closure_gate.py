@@ -95,9 +95,11 @@ class ClosureGate:
         query_t_us: int,
         match_t_us: int,
         heading_used: bool = False,
+        sigma_yaw_rad: float = float("nan"),
     ) -> None:
         """Log the verdict ``result`` on ``proposal`` (keyframes stamped ``query_t_us`` /
-        ``match_t_us``)."""
+        ``match_t_us``; ``sigma_yaw_rad``: the pair's relative heading sigma it was judged
+        with)."""
         rel = result.relative_xyyaw
         across_m, along_m, ridge_yaw = result.axes()
         self._log.append(
@@ -121,6 +123,8 @@ class ClosureGate:
                 sigma_across_m=across_m,
                 sigma_along_m=along_m,
                 ridge_yaw_rad=ridge_yaw,
+                sigma_yaw_rad=float(sigma_yaw_rad),
+                yaw_spread_rad=result.yaw_spread_rad,
             )
         )
         self.n_heading += bool(heading_used)

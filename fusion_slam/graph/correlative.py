@@ -46,13 +46,15 @@ class CorrelativeResult:
     the best hypothesis at least the separation away in translation (score 0 when the window
     holds none). ``ambiguity`` = second / best score (0 .. 1; 1 = two equally good places).
     ``spread_cov_xy``: the (2, 2) covariance (m^2, target frame) of the near-best translations
-    (module docstring)."""
+    (module docstring); ``yaw_spread_rad``: the RMS offset from the best yaw of the rotations
+    whose best translation is near-best, plus a uniform step's variance (rad)."""
 
     best_xyyaw: np.ndarray
     best_score: float
     second_xyyaw: np.ndarray
     second_score: float
     spread_cov_xy: np.ndarray
+    yaw_spread_rad: float = float("nan")
 
     @property
     def ambiguity(self) -> float:
@@ -167,6 +169,9 @@ def correlative_search(
     best = np.array([tx[i], ty[j], yaw])
     best_score = float(scores[i, j])
     spread = _spread_cov(scores, tx, ty, near_ratio * best_score, resolution_m)
+    peaks = np.array([m[0].max() for m in best_per_yaw])
+    near_yaws = np.array([m[3] for m in best_per_yaw])[peaks >= near_ratio * best_score]
+    yaw_spread = math.sqrt(float(np.mean((near_yaws - yaw) ** 2)) + yaw_step_rad**2 / 12.0)
     # best hypothesis at least separation_m away in translation
     second_score, second = 0.0, np.full(3, np.nan)
     for scores, tx, ty, yaw in best_per_yaw:
@@ -177,7 +182,7 @@ def correlative_search(
         i, j = np.unravel_index(int(np.argmax(masked)), masked.shape)
         if masked[i, j] > second_score:
             second_score, second = float(masked[i, j]), np.array([tx[i], ty[j], yaw])
-    return CorrelativeResult(best, best_score, second, second_score, spread)
+    return CorrelativeResult(best, best_score, second, second_score, spread, yaw_spread)
 
 
 def _spread_cov(

@@ -36,9 +36,12 @@ Keyframes (:meth:`RadarGyroEkf.take_keyframe`): the relative pose and its 3x3 co
 handed out and then reset to zero with zero covariance, together with their cross-covariances
 with velocity, bias and misalignment. These keep their marginal covariance (they are body-frame
 quantities, unchanged by the re-anchoring). Dropping the cross-covariances treats consecutive
-odometry edges as independent, which is what a pose graph of BetweenFactors assumes; the
-correlation it drops (through the shared velocity and bias) is small whenever radar updates are
-frequent compared with keyframes.
+odometry edges as independent, which is what a pose graph of BetweenFactors assumes. For the
+velocity the correlation it drops is small whenever radar updates are frequent compared with
+keyframes; not for the gyro bias, which the radar does not observe with the "body" velocity
+model: it turns every edge the same way, so over T seconds the heading drifts by up to
+``sigma_b * T``, while the sum of independent edges grows with sqrt(T). Keyframes therefore carry
+:attr:`RadarGyroEkf.gyro_bias_sigma_rad_s` (``Keyframe.gyro_bias_sigma_rad_s``).
 
 Static initialisation (``static_init_s`` > 0, 1 s by default): while the radar velocity stays
 below ``static_speed_m_s`` or consistent with zero (each fit within ``mahalanobis_gate`` of
@@ -582,6 +585,11 @@ class RadarGyroEkf(ExtendedKalmanFilter):
     def gyro_bias_rad_s(self) -> float:
         """Current gyro z bias estimate (rad/s)."""
         return float(self.x[IBIAS, 0])
+
+    @property
+    def gyro_bias_sigma_rad_s(self) -> float:
+        """Current gyro z bias sigma (rad/s), from the filter covariance."""
+        return float(np.sqrt(max(self.P[IBIAS, IBIAS], 0.0)))
 
     @property
     def pose_xyyaw(self) -> np.ndarray:

@@ -244,10 +244,15 @@ class Isam2Store:
             self._factors.push_back(factors)
         return list(result.getNewFactorsIndices())
 
+    def marginal_variances(self, node: int) -> tuple[float, float]:
+        """Place ``node``'s iSAM2 marginal: the trace of its position block (m^2, rotation
+        invariant) and its yaw variance (rad^2)."""
+        cov = np.asarray(self._isam.marginalCovariance(X(node)))
+        return float(cov[0, 0] + cov[1, 1]), float(cov[2, 2])
+
     def position_variance(self, node: int) -> float:
         """Trace of the position block of place ``node``'s iSAM2 marginal (m^2)."""
-        cov = np.asarray(self._isam.marginalCovariance(X(node)))
-        return float(cov[0, 0] + cov[1, 1])  # rotation-invariant
+        return self.marginal_variances(node)[0]
 
     def finish(self) -> None:
         """Batch Levenberg-Marquardt over the whole graph from the iSAM2 estimate (GNC-TLS with

@@ -61,6 +61,7 @@ class VerificationResult:
     heading_only: bool = False  # rejected as a place, but the relative heading is reliable
     ridge: bool = False  # heading_only, and the position across the ridge is fixed too
     covariance_xy: np.ndarray | None = None  # (2, 2) position covariance, match frame (m^2)
+    yaw_spread_rad: float = float("nan")  # correlative search: near-best rotations' spread
 
     def axes(self) -> tuple[float, float, float]:
         """(sigma across, sigma along (m), along-axis direction in the match frame (rad)) of
@@ -244,6 +245,7 @@ class IcpLoopVerifier:
         criteria = reg.ICPConvergenceCriteria(max_iteration=self.max_iterations)
         init = pose_matrix(seed)
         ambiguity = float("nan")
+        yaw_spread = float("nan")
         cov_xy = None
         if self.search_window_m > 0:
             try:
@@ -262,6 +264,7 @@ class IcpLoopVerifier:
             except CorrelativeError as exc:
                 return VerificationResult(False, f"search: {exc}", seed)
             ambiguity = found.ambiguity
+            yaw_spread = found.yaw_spread_rad
             cov_xy = found.spread_cov_xy + np.eye(2) * self.sigma_xy_m**2
             init = pose_matrix(found.best_xyyaw)
         else:
@@ -287,6 +290,7 @@ class IcpLoopVerifier:
             correction_rad=float(abs(corr[2])),
             ambiguity=ambiguity,
             covariance_xy=cov_xy,
+            yaw_spread_rad=yaw_spread,
         )
         if n_inl < self.min_inliers:
             return VerificationResult(False, f"inliers {n_inl} < {self.min_inliers}", **out)

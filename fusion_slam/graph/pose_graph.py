@@ -104,6 +104,11 @@ class GtsamBackend:
         self._kf_t_us = np.zeros(1024, dtype=np.int64)
         self._kf_place = np.zeros(1024, dtype=np.int64)
         self._kf_offset = np.zeros((1024, 3))
+        # the gyro bias turns the whole odometry chain one way (Keyframe.gyro_bias_sigma_rad_s):
+        # its sigma, and the last keyframe time the heading was measured (start, a loop or
+        # heading factor, a registered revisit), from which that drift is counted
+        self._gyro_bias_sigma_rad_s = 0.0
+        self._heading_fix_t_us = 0
 
     @property
     def update_latencies_s(self) -> list[float]:
@@ -145,7 +150,9 @@ class GtsamBackend:
         if not np.all(np.isfinite(pts)):
             raise GraphError(f"keyframe at {t_us} us has NaN radar points")
         tracker = self.tracker
+        self._gyro_bias_sigma_rad_s = float(keyframe.gyro_bias_sigma_rad_s)
         if self._n_kf == 0:
+            self._heading_fix_t_us = t_us
             tracker.recent.add(delta, pts)
             self._new_place(t_us, pts)
             self.store.add_origin()
@@ -162,6 +169,8 @@ class GtsamBackend:
         tracked_cov = compose_covariance(tracker.track_cov, delta, cov)
         tracker.recent.add(delta, pts)
         revisit = self._register_revisit(t_us, anchor, tracked, tracked_cov)
+        if revisit is not None:
+            self._heading_fix_t_us = t_us
         if revisit is not None and tracker.confirmed:
             return self._reuse_place(t_us, anchor, offset, offset_cov, tracked_cov, *revisit)
         factors = gtsam.NonlinearFactorGraph()
@@ -266,7 +275,11 @@ class GtsamBackend:
         proposals = sorted(proposals, key=lambda p: (p.query, p.match))
         # marginal position variance per place: no factor enters iSAM2 before the loop ends,
         # so a place's marginal is computed once however many proposals it is in
-        variance = functools.cache(self.store.position_variance)
+        marginal = functools.cache(self.store.marginal_variances)
+
+        def variance(place: int) -> float:
+            return marginal(place)[0]
+
         nearby = self._proximity_proposal({(p.query, p.match) for p in proposals}, variance)
         if nearby is not None:
             proposals.append(nearby)
@@ -281,9 +294,13 @@ class GtsamBackend:
             if skip is not None:
                 self._decide(p, VerificationResult(False, skip, np.full(3, np.nan)))
                 continue
-            res = self._verify(k, q, m, gate.correction_gate_m(variance(q) + variance(m)))
+            sigma_yaw = self._relative_heading_sigma(k, m, marginal(q)[1] + marginal(m)[1])
+            gate_m = gate.correction_gate_m(variance(q) + variance(m))
+            res = self._verify(k, q, m, gate_m)
             use_heading = gate.heading_allowed(k, res)
-            self._decide(p, res, heading_used=use_heading)
+            self._decide(p, res, heading_used=use_heading, sigma_yaw_rad=sigma_yaw)
+            if res.accepted or use_heading:
+                self._heading_fix_t_us = max(self._heading_fix_t_us, int(self._kf_t_us[k]))
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
             if res.accepted or use_heading:
                 gate.tie(q, m)
@@ -338,6 +355,17 @@ class GtsamBackend:
         if d[m] > loop.max_separation_m + self.gate.correction_gate_m(variance(q) + variance(m)):
             return None
         return Proposal(k, match_kf, float("nan"))
+
+    def _relative_heading_sigma(self, keyframe: int, match: int, marginal_var_rad2: float) -> float:
+        """Sigma (rad) of keyframe ``keyframe``'s heading relative to place ``match``: the two
+        places' marginal yaw variances summed (``marginal_var_rad2``) and the gyro bias's drift
+        ``sigma_b * dt``, ``dt`` the odometry time since the heading was last measured or since
+        the match, whichever is later. The marginals treat the odometry edges as independent,
+        so they grow with sqrt(dt) where the bias's drift grows with dt."""
+        t_q = int(self._kf_t_us[keyframe])
+        since_us = max(self._heading_fix_t_us, int(self._times[match]))
+        drift_rad = self._gyro_bias_sigma_rad_s * max(t_q - since_us, 0) * 1e-6
+        return math.sqrt(marginal_var_rad2 + drift_rad**2)
 
     def _verify(self, keyframe: int, query: int, match: int, gate_m: float) -> VerificationResult:
         """Verify keyframe ``keyframe`` (place ``query``) against place ``match``. A keyframe that
@@ -472,10 +500,16 @@ class GtsamBackend:
             raise GraphError(f"loop closure joins node {q} to itself")
         return int(self._kf_place[q]), int(self._kf_place[m])
 
-    def _decide(self, p: Proposal, res: VerificationResult, heading_used: bool = False) -> None:
+    def _decide(
+        self,
+        p: Proposal,
+        res: VerificationResult,
+        heading_used: bool = False,
+        sigma_yaw_rad: float = float("nan"),
+    ) -> None:
         query_t_us = int(self._kf_t_us[int(p.query)])
         match_t_us = int(self._kf_t_us[int(p.match)])
-        self.gate.decide(p, res, query_t_us, match_t_us, heading_used)
+        self.gate.decide(p, res, query_t_us, match_t_us, heading_used, sigma_yaw_rad)
 
     def _add_loop_factor(
         self,

@@ -103,6 +103,8 @@ def closure_from_row(row: Mapping[str, str | None]) -> ClosureDecision:
         sigma_across_m=num("sigma_across_m"),
         sigma_along_m=num("sigma_along_m"),
         ridge_yaw_rad=num("ridge_yaw_rad"),
+        sigma_yaw_rad=num("sigma_yaw_rad"),
+        yaw_spread_rad=num("yaw_spread_rad"),
     )
 
 
