@@ -22,7 +22,8 @@ config as shipped), ``paper`` (``frontend.preset: paper``), ``frozen`` (learning
 first 10 s: what a remedy that keeps learning competes with), ``consolN`` (per-atom consolidation
 ``consolidation_spikes = N`` in every ensemble; ``consol0`` switches it off), ``welford`` (the
 scaler weighs all codes equally instead of the exponential window), ``nM`` (M coding neurons per
-ensemble), ``patchesRxC`` (``dvs_patches = (R, C)``), ``reencodeX`` (re-encoding of stored
+ensemble; ``dvsnM`` / ``radarnM`` in the DVS or the radar ensembles only), ``patchesRxC``
+(``dvs_patches = (R, C)``), ``dvswX`` (``fusion_dvs_weight = X``), ``reencodeX`` (re-encoding of stored
 places, ``reencode_drift = X``; ``reencode`` alone is X = 0.01, ``reencode0`` switches it off:
 ``default`` re-encodes at the config's 0.05) and ``spanS`` (its stored input
 span ``reencode_span_s = S`` s), ``rewma`` (the window codes scaled with an exponential window,
@@ -90,11 +91,17 @@ def option_config(name: str, seed: int) -> FrontendConfig:
             cfg = dataclasses.replace(cfg, reencode_scaling="ewma")
         elif part.startswith("span"):
             cfg = dataclasses.replace(cfg, reencode_span_s=float(part[4:]))
+        elif part.startswith("dvsw"):
+            cfg = dataclasses.replace(cfg, fusion_dvs_weight=float(part[4:]))
         elif part.startswith("patches") and "x" in part:
             rows, cols = (int(v) for v in part[7:].split("x"))
             cfg = dataclasses.replace(cfg, dvs_patches=(rows, cols))
         elif part.startswith("n") and part[1:].isdigit():
             cfg = _both(cfg, n_coding=int(part[1:]))
+        elif part.startswith(("dvsn", "radarn")) and part.split("n", 1)[1].isdigit():
+            name, n = part.split("n", 1)
+            changed = dataclasses.replace(getattr(cfg, name), n_coding=int(n))
+            cfg = dataclasses.replace(cfg, **{name: changed})
         else:
             raise SystemExit(f"unknown option '{part}' in '{name}'")
     return cfg

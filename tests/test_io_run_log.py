@@ -25,6 +25,7 @@ def _decision(q: int, accepted: bool) -> ClosureDecision:
     return ClosureDecision(
         q, 0, q * 1000, 0, 0.7, accepted, reason, 0.9, 0.05, 1, -2, 0.1, 0.2, 0.5,
         sigma_across_m=0.12, sigma_along_m=0.4, ridge_yaw_rad=0.3,
+        sigma_yaw_rad=0.05, yaw_spread_rad=0.07,
     )  # fmt: skip
 
 
