@@ -23,10 +23,10 @@ first 10 s: what a remedy that keeps learning competes with), ``consolN`` (per-a
 ``consolidation_spikes = N`` in every ensemble; ``consol0`` switches it off), ``welford`` (the
 scaler weighs all codes equally instead of the exponential window), ``nM`` (M coding neurons per
 ensemble; ``dvsnM`` / ``radarnM`` in the DVS or the radar ensembles only), ``patchesRxC``
-(``dvs_patches = (R, C)``), ``dvswX`` (``fusion_dvs_weight = X``), ``reencodeX`` (re-encoding of stored
-places, ``reencode_drift = X``; ``reencode`` alone is X = 0.01, ``reencode0`` switches it off:
-``default`` re-encodes at the config's 0.05) and ``spanS`` (its stored input
-span ``reencode_span_s = S`` s), ``rewma`` (the window codes scaled with an exponential window,
+(``dvs_patches = (R, C)``), ``dvswX`` (``fusion_dvs_weight = X``), ``reencodeX`` (re-encoding
+of stored places, ``reencode_drift = X``; ``reencode`` alone is X = 0.01, ``reencode0`` switches
+it off: ``default`` re-encodes at the config's 0.05) and ``spanS`` (its stored input span
+``reencode_span_s = S`` s), ``rewma`` (the window codes scaled with an exponential window,
 ``reencode_scaling: ewma``, instead of Welford).
 
 With re-encoding every 10 Hz code is a stored place of a ``ReencodingProposer`` run during the

@@ -273,8 +273,8 @@ class GtsamBackend:
         then tie every lap to the first visit instead of to each other, which keeps the Bayes
         tree's cliques (iSAM2 memory and time) from growing with the number of laps."""
         proposals = sorted(proposals, key=lambda p: (p.query, p.match))
-        # marginal position variance per place: no factor enters iSAM2 before the loop ends,
-        # so a place's marginal is computed once however many proposals it is in
+        # marginal position and yaw variances per place: no factor enters iSAM2 before the
+        # loop ends, so a place's marginal is computed once however many proposals it is in
         marginal = functools.cache(self.store.marginal_variances)
 
         def variance(place: int) -> float:
@@ -295,15 +295,13 @@ class GtsamBackend:
                 self._decide(p, VerificationResult(False, skip, np.full(3, np.nan)))
                 continue
             sigma_yaw = self._relative_heading_sigma(k, m, marginal(q)[1] + marginal(m)[1])
-            gate_m = gate.correction_gate_m(variance(q) + variance(m))
-            res = self._verify(k, q, m, gate_m)
+            res = self._verify(k, q, m, gate.correction_gate_m(variance(q) + variance(m)))
             use_heading = gate.heading_allowed(k, res)
             self._decide(p, res, heading_used=use_heading, sigma_yaw_rad=sigma_yaw)
-            if res.accepted or use_heading:
-                self._heading_fix_t_us = max(self._heading_fix_t_us, int(self._kf_t_us[k]))
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
             if res.accepted or use_heading:
                 gate.tie(q, m)
+                self._heading_fix_t_us = max(self._heading_fix_t_us, int(self._kf_t_us[k]))
             if res.accepted:
                 self._add_loop_factor(factors, q, m, res.relative_xyyaw, keyframe=k)
                 closed_now.add(q)
