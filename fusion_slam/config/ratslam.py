@@ -47,14 +47,15 @@ keyframes; "false" = a closure joining poses > 1 m apart in ground truth):
   minimum time between a place and its revisit.
 
 Not changed (yet), with the measurement: ``exp_gate_from_odometry`` (off). The fixed 2-cell gate
-(0.4 m) is why RatSLAM closes nothing outside the warehouse: at true revisits (< 0.5 m, same
-heading, > 10 s apart) the odometry has drifted 5.9 m (median, garage loop seed 0) while the gate
-takes 0.4 m. Widening the gate by the EKF's covariance since the candidate experience (chi-square
-3 dof, 0.99) closes loops there with no false closure (tuning flights, 150 s, fusion, MAE_L /
-odometry MAE_L: garage loop seed 0 1.00 -> 0.65, hall figure-eight seed 0 1.00 -> 0.54), but on
-seq1 it links more experiences of the same template up to 0.6 m apart (RatSLAM links at zero
-offset), MAE_L 0.35 -> 0.72 m (seq2 replayed on its keyframes: 9 closures instead of 5, none
-false, aligned error 0.82 -> 0.80 m; seq3 not measured). Probability 0.5: seq1 about 10 % worse, the garage closes nothing.
+(0.4 m) is one reason RatSLAM closes nothing outside the warehouse: at true revisits (< 0.5 m,
+same heading, > 10 s apart) the odometry has drifted 5.9 m (median, garage loop seed 0) while the
+gate takes 0.4 m. Widening the gate by the EKF's covariance since the candidate experience
+(chi-square 3 dof, 0.99) once closed loops there (tuning flights, 150 s, fusion, MAE_L /
+odometry MAE_L: garage loop seed 0 1.00 -> 0.65, hall figure-eight seed 0 1.00 -> 0.54) and made
+seq1 worse (MAE_L 0.35 -> 0.72 m: it links more experiences of one template up to 0.6 m apart).
+At the current code it no longer closes them: ``benchmarks/generalization.py --quick --set
+tuning --backend ratslam`` with it on gives office / hall / garage 1.00 (unchanged) and the
+warehouse 0.549 -> 0.633.
 The place codes themselves do not tell a revisit in the garage: true-pair cosine median 0.13,
 99th percentile of pairs > 1 m apart 0.45 (a data-derived view threshold cannot help there).
 
