@@ -240,7 +240,8 @@ def _loop(
                 on_chunk(sim_s)
             if bar is not None:
                 elapsed = time.perf_counter() - wall_start
-                bar.update(round(sim_s - bar.n, 3))
+                # the last chunk may end past the rounded total: never fill beyond it
+                bar.update(round(min(sim_s, bar.total) - bar.n, 3))
                 bar.set_postfix(rtf=f"{sim_s / max(elapsed, 1e-9):.1f}x", refresh=False)
         step = slam.finish()
         logs.write(step.odometry, step.decisions, step.reuses)
