@@ -163,13 +163,13 @@ def correlative_search(
         window = corr[ix[0] : ix[-1] + 1, iy[0] : iy[-1] + 1] / n_src
         best_per_yaw.append((window, tx[ix], ty[iy], float(yaws[r])))
     # best overall
-    k_best = int(np.argmax([m[0].max() for m in best_per_yaw]))
+    peaks = np.array([m[0].max() for m in best_per_yaw])  # best score per rotation
+    k_best = int(np.argmax(peaks))
     scores, tx, ty, yaw = best_per_yaw[k_best]
     i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
     best = np.array([tx[i], ty[j], yaw])
     best_score = float(scores[i, j])
     spread = _spread_cov(scores, tx, ty, near_ratio * best_score, resolution_m)
-    peaks = np.array([m[0].max() for m in best_per_yaw])
     near_yaws = np.array([m[3] for m in best_per_yaw])[peaks >= near_ratio * best_score]
     yaw_spread = math.sqrt(float(np.mean((near_yaws - yaw) ** 2)) + yaw_step_rad**2 / 12.0)
     # best hypothesis at least separation_m away in translation
