@@ -250,10 +250,6 @@ class Isam2Store:
         cov = np.asarray(self._isam.marginalCovariance(X(node)))
         return float(cov[0, 0] + cov[1, 1]), float(cov[2, 2])
 
-    def position_variance(self, node: int) -> float:
-        """Trace of the position block of place ``node``'s iSAM2 marginal (m^2)."""
-        return self.marginal_variances(node)[0]
-
     def finish(self) -> None:
         """Batch Levenberg-Marquardt over the whole graph from the iSAM2 estimate (GNC-TLS with
         odometry as known inliers when the robust kernel is "gnc_tls"); iSAM2 is re-seeded."""
