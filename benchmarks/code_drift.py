@@ -13,7 +13,8 @@ Rates are non-negative, so unrelated codes still have a cosine above 0: the ``sc
 repeat the first / last snapshot pair after each snapshot's own on-line scaler (the codes the proposer
 compares).
 
-**Place recognition** (``--auc-sequences``): for each option the fusion codes of every sequence
+**Place recognition** (``--auc-sequences``; presets or generalisation flights, named as in
+``benchmarks/place_recognition.py``): for each option the fusion codes of every sequence
 are scored as in ``benchmarks/place_recognition.py`` (its ground truth and AUC, imported), next
 to the raw-input AUC of the same script (``input``).
 
@@ -23,7 +24,9 @@ first 10 s: what a remedy that keeps learning competes with), ``consolN`` (per-a
 ``consolidation_spikes = N`` in every ensemble; ``consol0`` switches it off), ``welford`` (the
 scaler weighs all codes equally instead of the exponential window), ``nM`` (M coding neurons per
 ensemble; ``dvsnM`` / ``radarnM`` in the DVS or the radar ensembles only), ``patchesRxC``
-(``dvs_patches = (R, C)``), ``dvswX`` (``fusion_dvs_weight = X``), ``reencodeX`` (re-encoding
+(``dvs_patches = (R, C)``), ``dvswX`` (``fusion_dvs_weight = X``), ``dvsetaX`` / ``radaretaX``
+(the ensemble's coding rate ``eta_c = X``), ``epsX`` (the scaler's std floor ``scaling_eps = X``
+Hz), ``reencodeX`` (re-encoding
 of stored places, ``reencode_drift = X``; ``reencode`` alone is X = 0.01, ``reencode0`` switches
 it off: ``default`` re-encodes at the config's 0.05) and ``spanS`` (its stored input span
 ``reencode_span_s = S`` s), ``rewma`` (the window codes scaled with an exponential window,
@@ -55,8 +58,9 @@ from place_recognition import (  # noqa: E402
     evaluate,
     revisit_matrix,
     scaled_inputs,
+    sequence_path,
 )
-from snn_speed import radar_period_us, sim_sequence  # noqa: E402
+from snn_speed import radar_period_us  # noqa: E402
 
 from fusion_slam.config.frontend import FrontendConfig  # noqa: E402
 from fusion_slam.frontends.proposals import LoopProposer  # noqa: E402
@@ -93,6 +97,12 @@ def option_config(name: str, seed: int) -> FrontendConfig:
             cfg = dataclasses.replace(cfg, reencode_span_s=float(part[4:]))
         elif part.startswith("dvsw"):
             cfg = dataclasses.replace(cfg, fusion_dvs_weight=float(part[4:]))
+        elif part.startswith(("dvseta", "radareta")):
+            name, value = part.split("eta", 1)
+            changed = dataclasses.replace(getattr(cfg, name), eta_c=float(value))
+            cfg = dataclasses.replace(cfg, **{name: changed})
+        elif part.startswith("eps"):
+            cfg = dataclasses.replace(cfg, scaling_eps=float(part[3:]))
         elif part.startswith("patches") and "x" in part:
             rows, cols = (int(v) for v in part[7:].split("x"))
             cfg = dataclasses.replace(cfg, dvs_patches=(rows, cols))
@@ -333,7 +343,7 @@ def main() -> None:
     auc: dict[str, dict[str, float]] = {o: {} for o in options}
     input_auc: dict[str, float] = {}
     for seq in dict.fromkeys([args.sequence, *sequences]):
-        path = sim_sequence(seq, args.seed)
+        path = sequence_path(seq, args.seed)
         for option in options:
             cfg = option_config(option, args.seed)
             drift = drift_cfg if seq == args.sequence else None

@@ -1,9 +1,11 @@
-"""Place recognition of the SNN-STDP front-end on the simulated warehouse flights.
+"""Place recognition of the SNN-STDP front-end on the simulated warehouse and generalisation flights.
 
 For seq1, seq2, seq3 and seq3_lit (seq3's paths with the lights on: the like-for-like reference for
 what light switching costs; ``fusion_slam.sim`` presets, seed 0 or ``--seed``, which also seeds the
-networks; cached in .benchmarks/) the fusion front-end runs over the whole flight (1 s chunks,
-learning on, default config) and every 10 Hz code is given to a
+networks; cached in .benchmarks/), or for flights of ``benchmarks/generalization.py`` named as it
+names them (``--sequences office_loop_s0_140s,hall_loop_s0_140s``: world, pattern, the flight's own
+seed, duration; the networks still seeded by ``--seed``), the fusion front-end runs over the whole
+flight (1 s chunks, learning on, default config) and every 10 Hz code is given to a
 :class:`~fusion_slam.frontends.proposals.LoopProposer`. The DVS and radar codes are the first 128
 and last 64 elements of the fusion code: each ensemble has its own seed and the scaling is per
 element, so this is exactly what the ``dvs`` and ``radar`` modalities give (the DVS slice times
@@ -55,6 +57,7 @@ proposer), one table of MAE_L and loop-closure recall (JSON key ``end_to_end``).
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
@@ -80,6 +83,8 @@ KINDS = {"fusion": "snn", "dvs": "snn", "radar": "snn", "input-fusion": "raw",
          "input-dvs": "raw", "input-radar": "raw", "scan_context": "scan_context",
          "sad": "sad", "sad-single": "sad"}  # fmt: skip
 PROPOSER_KINDS = ("snn", "raw", "scan_context", "sad")  # --end-to-end
+# a generalisation flight (benchmarks/generalization.py's Flight.name), e.g. office_loop_s0_140s
+FLIGHT_NAME = re.compile(r"([a-z]+)_([a-z-]+)_s(\d+)_(\d+(?:\.\d+)?)s")
 
 
 def sequence_features(path: Path, config: FrontendConfig, proposer: ProposerConfig) -> dict:
@@ -130,6 +135,25 @@ def sequence_features(path: Path, config: FrontendConfig, proposer: ProposerConf
         "event_frames": np.array([event_frame(w) for w in wins]),
         "scan_contexts": np.array([scan_context(w.points_xy, **sc).ravel() for w in wins]),
     }
+
+
+def sequence_path(name: str, seed: int) -> Path:
+    """The cached sequence file of ``name``: a warehouse preset (seq1, seq2, seq3, seq3_lit;
+    simulator seed ``seed``) or a generalisation flight named as ``benchmarks/generalization.py``
+    names it, ``<world>_<pattern>_s<seed>_<duration>s`` (for example ``office_loop_s0_140s``:
+    the --quick tuning flight; its own seed, any world, pattern and duration)."""
+    match = FLIGHT_NAME.fullmatch(name)
+    if match is None:
+        return sim_sequence(name, seed)
+    from generalization import PATTERNS, SETS, WORLDS, Flight, flight_sequence
+
+    world, pattern, flight_seed, duration = match.groups()
+    if world not in WORLDS or pattern not in PATTERNS:
+        raise SystemExit(
+            f"unknown flight {name!r}: worlds {', '.join(WORLDS)}; patterns {', '.join(PATTERNS)}"
+        )
+    set_name = next((k for k, seeds in SETS.items() if int(flight_seed) in seeds), "other")
+    return flight_sequence(Flight(set_name, world, pattern, int(flight_seed), float(duration)))
 
 
 def revisit_matrix(t_us: np.ndarray, poses: np.ndarray, exclude_s: float) -> np.ndarray:
@@ -261,7 +285,11 @@ def plot_pr_curves(path: Path, sequence: str, curves: dict[str, tuple]) -> Path:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print the figures as JSON last")
-    parser.add_argument("--sequences", default="seq1,seq2,seq3,seq3_lit")
+    parser.add_argument(
+        "--sequences",
+        default="seq1,seq2,seq3,seq3_lit",
+        help="warehouse presets and generalisation flights (office_loop_s0_140s, ...)",
+    )
     parser.add_argument(
         "--seed", type=int, default=0, help="simulator and network seed (default 0)"
     )
@@ -289,7 +317,7 @@ def main() -> None:
     results: list[dict] = []
     rows, curve_rows, vpr_rows = [], [], []
     for seq in args.sequences.split(","):
-        path = sim_sequence(seq, args.seed)
+        path = sequence_path(seq, args.seed)
         started = time.perf_counter()
         feats = sequence_features(path, cfg, pcfg)
         wall = time.perf_counter() - started
@@ -453,7 +481,7 @@ def end_to_end(sequences: list[str], seed: int, jobs: int) -> list[dict]:
 
     out_root = CACHE / "place_recognition" / "end_to_end"
     specs = [
-        RunSpec(seq, str(sim_sequence(seq, seed)), "fusion", "gtsam", seed) for seq in sequences
+        RunSpec(seq, str(sequence_path(seq, seed)), "fusion", "gtsam", seed) for seq in sequences
     ]
     table, rows = [], []
     for kind in PROPOSER_KINDS:
