@@ -142,9 +142,16 @@ def sequence_path(name: str, seed: int) -> Path:
     simulator seed ``seed``) or a generalisation flight named as ``benchmarks/generalization.py``
     names it, ``<world>_<pattern>_s<seed>_<duration>s`` (for example ``office_loop_s0_140s``:
     the --quick tuning flight; its own seed, any world, pattern and duration)."""
+    from fusion_slam import FusionSlamError
+
     match = FLIGHT_NAME.fullmatch(name)
     if match is None:
-        return sim_sequence(name, seed)
+        try:
+            return sim_sequence(name, seed)
+        except FusionSlamError as exc:
+            raise SystemExit(
+                f"unknown sequence {name!r} ({exc}; or a flight such as office_loop_s0_140s)"
+            ) from None
     from generalization import PATTERNS, SETS, WORLDS, Flight, flight_sequence
 
     world, pattern, flight_seed, duration = match.groups()

@@ -34,3 +34,8 @@ def test_preset_names_stay_presets(monkeypatch):
 def test_unknown_world_is_one_line():
     with pytest.raises(SystemExit, match="unknown flight 'moon_loop_s0_140s': worlds"):
         pr.sequence_path("moon_loop_s0_140s", seed=0)
+
+
+def test_unknown_preset_is_one_line():
+    with pytest.raises(SystemExit, match="unknown sequence 'seq9' .*office_loop_s0_140s"):
+        pr.sequence_path("seq9", seed=0)
