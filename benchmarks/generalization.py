@@ -54,6 +54,7 @@ import argparse
 import dataclasses
 import json
 import math
+import re
 import subprocess
 import sys
 import tempfile
@@ -81,6 +82,8 @@ REVISIT_MIN_GAP_S = 10.0
 BAG = SHARED_DATA / "radar" / "ti_mmwave_rio_demo.bag"
 CALIB = SHARED_DATA / "radar" / "ti_mmwave_rio_calib.yaml"
 BAG_TARGET_M = 0.2
+# Flight.name: world_pattern_s<seed>_<duration>s, e.g. office_loop_s0_140s
+FLIGHT_NAME = re.compile(r"([a-z]+)_([a-z-]+)_s(\d+)_(\d+(?:\.\d+)?)s")
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,21 @@ class Flight:
     @property
     def name(self) -> str:
         return f"{self.world}_{self.pattern}_s{self.seed}_{self.duration_s:g}s"
+
+    @classmethod
+    def from_name(cls, name: str) -> Flight | None:
+        """The flight :attr:`name` names (its set from its seed; ``laps`` the default), None
+        when ``name`` does not have that form; ValueError for an unknown world or pattern."""
+        match = FLIGHT_NAME.fullmatch(name)
+        if match is None:
+            return None
+        world, pattern, seed, duration = match.groups()
+        if world not in WORLDS or pattern not in PATTERNS:
+            raise ValueError(
+                f"unknown flight {name!r}: worlds {', '.join(WORLDS)}; patterns {', '.join(PATTERNS)}"
+            )
+        set_name = next((k for k, seeds in SETS.items() if int(seed) in seeds), "other")
+        return cls(set_name, world, pattern, int(seed), float(duration))
 
 
 # the one table of both sets (full mode): world x pattern x seed, tuning seeds 0-1, eval 2-4

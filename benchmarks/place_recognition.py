@@ -57,7 +57,6 @@ proposer), one table of MAE_L and loop-closure recall (JSON key ``end_to_end``).
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
 from pathlib import Path
@@ -83,8 +82,6 @@ KINDS = {"fusion": "snn", "dvs": "snn", "radar": "snn", "input-fusion": "raw",
          "input-dvs": "raw", "input-radar": "raw", "scan_context": "scan_context",
          "sad": "sad", "sad-single": "sad"}  # fmt: skip
 PROPOSER_KINDS = ("snn", "raw", "scan_context", "sad")  # --end-to-end
-# a generalisation flight (benchmarks/generalization.py's Flight.name), e.g. office_loop_s0_140s
-FLIGHT_NAME = re.compile(r"([a-z]+)_([a-z-]+)_s(\d+)_(\d+(?:\.\d+)?)s")
 
 
 def sequence_features(path: Path, config: FrontendConfig, proposer: ProposerConfig) -> dict:
@@ -142,25 +139,22 @@ def sequence_path(name: str, seed: int) -> Path:
     simulator seed ``seed``) or a generalisation flight named as ``benchmarks/generalization.py``
     names it, ``<world>_<pattern>_s<seed>_<duration>s`` (for example ``office_loop_s0_140s``:
     the --quick tuning flight; its own seed, any world, pattern and duration)."""
+    from generalization import Flight, flight_sequence
+
     from fusion_slam import FusionSlamError
 
-    match = FLIGHT_NAME.fullmatch(name)
-    if match is None:
-        try:
-            return sim_sequence(name, seed)
-        except FusionSlamError as exc:
-            raise SystemExit(
-                f"unknown sequence {name!r} ({exc}; or a flight such as office_loop_s0_140s)"
-            ) from None
-    from generalization import PATTERNS, SETS, WORLDS, Flight, flight_sequence
-
-    world, pattern, flight_seed, duration = match.groups()
-    if world not in WORLDS or pattern not in PATTERNS:
+    try:
+        flight = Flight.from_name(name)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
+    if flight is not None:
+        return flight_sequence(flight)
+    try:
+        return sim_sequence(name, seed)
+    except FusionSlamError as exc:
         raise SystemExit(
-            f"unknown flight {name!r}: worlds {', '.join(WORLDS)}; patterns {', '.join(PATTERNS)}"
-        )
-    set_name = next((k for k, seeds in SETS.items() if int(flight_seed) in seeds), "other")
-    return flight_sequence(Flight(set_name, world, pattern, int(flight_seed), float(duration)))
+            f"unknown sequence {name!r} ({exc}; or a flight such as office_loop_s0_140s)"
+        ) from None
 
 
 def revisit_matrix(t_us: np.ndarray, poses: np.ndarray, exclude_s: float) -> np.ndarray:
