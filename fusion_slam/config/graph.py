@@ -148,9 +148,24 @@ class HeadingConfig:
     but whose relative heading is reliable (aliased aisles are parallel)."""
 
     sigma_rad: float = 0.03  # heading sigma of the factor (rad, 0 = no heading factors)
+    # pairwise consistency (fusion_slam.graph.heading_consistency): a heading factor enters only
+    # once this many informative, consistent others (or verified closures) support it; 0 = off
+    consistency_support: int = 0
+    consistency_quantile: float = 0.99  # chi-square (1 dof) probability of the pair test
+    consistency_pool: int = 64  # newest candidates kept for pairing (a bound on work)
 
     def __post_init__(self) -> None:
-        require_non_negative("graph.heading", sigma_rad=self.sigma_rad)
+        require_non_negative(
+            "graph.heading",
+            sigma_rad=self.sigma_rad,
+            consistency_support=self.consistency_support,
+        )
+        require_positive("graph.heading", consistency_pool=self.consistency_pool)
+        if not 0.0 < self.consistency_quantile < 1.0:
+            raise ConfigError(
+                f"graph.heading.consistency_quantile must be in (0, 1), "
+                f"got {self.consistency_quantile}"
+            )
 
 
 @dataclass(frozen=True)

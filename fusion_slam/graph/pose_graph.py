@@ -58,6 +58,7 @@ import numpy as np
 from fusion_slam.buffers import grown
 from fusion_slam.config.graph import GraphConfig
 from fusion_slam.graph.closure_gate import ClosureGate
+from fusion_slam.graph.heading_consistency import HeadingCandidate, HeadingConsistency
 from fusion_slam.graph.isam2_store import GraphError, Isam2Store, X, robust_noise
 from fusion_slam.graph.loop_verify import IcpLoopVerifier, VerificationResult, relative_pose, submap
 from fusion_slam.graph.place_reuse import ReuseTracker
@@ -94,6 +95,13 @@ class GtsamBackend:
             min_gate_m=c.loop.min_gate_m,
         )
         self.tracker = ReuseTracker(c)
+        self.headings = HeadingConsistency(
+            sigma_rad=c.heading.sigma_rad,
+            quantile=c.heading.consistency_quantile,
+            min_support=c.heading.consistency_support,
+            independent_places=2 * c.loop.submap_radius_nodes,
+            max_pool=c.heading.consistency_pool,
+        )
         self._node_angle_rad = math.radians(c.keyframe.angle_deg)
         # places (graph variables): time, own keyframe, radar points (body frame)
         self._times: list[int] = []
@@ -104,6 +112,11 @@ class GtsamBackend:
         self._kf_t_us = np.zeros(1024, dtype=np.int64)
         self._kf_place = np.zeros(1024, dtype=np.int64)
         self._kf_offset = np.zeros((1024, 3))
+        # dead-reckoned heading of every keyframe (the sum of the odometry's yaw increments)
+        self._kf_odo_yaw = np.zeros(1024)
+        self._kf_odo_yaw_var = np.zeros(1024)  # ... and the sum of their variances (rad^2)
+        self._odo_yaw_rad = 0.0
+        self._odo_yaw_var_rad2 = 0.0
         # the gyro bias turns the whole odometry chain one way (Keyframe.gyro_bias_sigma_rad_s):
         # its sigma, and the last keyframe time the heading was measured (start, a loop or
         # heading factor, a registered revisit), from which that drift is counted
@@ -162,6 +175,8 @@ class GtsamBackend:
         )
         k = self._n_kf - 1
         anchor = int(self._kf_place[k])
+        self._odo_yaw_rad += float(delta[2])
+        self._odo_yaw_var_rad2 += float(cov[2, 2])
         # the new keyframe in the anchor's frame: raw (for factors) and tracked (fused)
         offset = compose(tracker.anchor_raw, delta)
         offset_cov = compose_covariance(tracker.anchor_cov, delta, cov)
@@ -202,7 +217,10 @@ class GtsamBackend:
         self._kf_t_us = grown(self._kf_t_us, k + 1)
         self._kf_place = grown(self._kf_place, k + 1)
         self._kf_offset = grown(self._kf_offset, k + 1)
+        self._kf_odo_yaw = grown(self._kf_odo_yaw, k + 1)
+        self._kf_odo_yaw_var = grown(self._kf_odo_yaw_var, k + 1)
         self._kf_t_us[k], self._kf_place[k], self._kf_offset[k] = t_us, place, offset
+        self._kf_odo_yaw[k], self._kf_odo_yaw_var[k] = self._odo_yaw_rad, self._odo_yaw_var_rad2
         self._n_kf += 1
         return k
 
@@ -297,22 +315,24 @@ class GtsamBackend:
             sigma_yaw = self._relative_heading_sigma(k, m, marginal(q)[1] + marginal(m)[1])
             res = self._verify(k, q, m, gate.correction_gate_m(variance(q) + variance(m)))
             use_heading = gate.heading_allowed(k, res)
-            self._decide(p, res, heading_used=use_heading, sigma_yaw_rad=sigma_yaw)
             log.debug("closure %d->%d score %.3f: %s", q, m, p.score, res.reason)
-            if res.accepted or use_heading:
+            if use_heading:
+                gate.headed(k)  # the spacing counts measurements, entered or held back
+                candidate = self._heading_candidate(k, q, m, res, (p, res, sigma_yaw))
+                for c in self.headings.add(candidate):
+                    self._enter_heading(factors, c)
+                self._log_unsupported(self.headings.expired())
+                continue
+            self._decide(p, res, sigma_yaw_rad=sigma_yaw)
+            if res.accepted:
                 gate.tie(q, m)
                 self._heading_fix_t_us = max(self._heading_fix_t_us, int(self._kf_t_us[k]))
-            if res.accepted:
                 self._add_loop_factor(factors, q, m, res.relative_xyyaw, keyframe=k)
                 closed_now.add(q)
                 localise.append((q, m, res.relative_xyyaw))
-            elif use_heading and res.ridge:
-                across_m, _, ridge_yaw = res.axes()
-                self.store.ridge_factor(factors, q, m, res.relative_xyyaw, across_m, ridge_yaw)
-                gate.headed(k)
-            elif use_heading:
-                self.store.heading_factor(factors, q, m, float(res.relative_xyyaw[2]))
-                gate.headed(k)
+                if self.headings.enabled:  # a verified closure supports heading candidates
+                    self.headings.add(self._heading_candidate(k, q, m, res, None), entered=True)
+                    self._log_unsupported(self.headings.expired())
         if factors.size():
             self.store.update(factors, gtsam.Values(), extra=self.config.isam2.extra_updates)
         for q, m, rel in localise:
@@ -353,6 +373,51 @@ class GtsamBackend:
         if d[m] > loop.max_separation_m + self.gate.correction_gate_m(variance(q) + variance(m)):
             return None
         return Proposal(k, match_kf, float("nan"))
+
+    def _heading_candidate(
+        self, keyframe: int, query: int, match: int, res: VerificationResult, payload: object
+    ) -> HeadingCandidate:
+        """The heading that ``res`` measured between place ``query`` (keyframe ``keyframe``'s)
+        and place ``match``, with the places' dead-reckoned headings and times (those of the
+        keyframes that made them: a re-used keyframe's measurement is moved into its place's
+        frame) that the consistency test works on."""
+        query_kf, match_kf = self._place_keyframe[query], self._place_keyframe[match]
+        return HeadingCandidate(
+            query_keyframe=keyframe,
+            query_place=query,
+            match_place=match,
+            query_t_s=int(self._kf_t_us[query_kf]) * 1e-6,
+            match_t_s=int(self._kf_t_us[match_kf]) * 1e-6,
+            query_yaw_rad=float(self._kf_odo_yaw[query_kf]),
+            match_yaw_rad=float(self._kf_odo_yaw[match_kf]),
+            query_yaw_var_rad2=float(self._kf_odo_yaw_var[query_kf]),
+            match_yaw_var_rad2=float(self._kf_odo_yaw_var[match_kf]),
+            dyaw_rad=float(res.relative_xyyaw[2]),
+            bias_sigma_rad_s=self._gyro_bias_sigma_rad_s,
+            payload=payload,
+        )
+
+    def _enter_heading(self, factors: gtsam.NonlinearFactorGraph, c: HeadingCandidate) -> None:
+        """Add candidate ``c``'s heading (or ridge) factor to ``factors`` and log its verdict."""
+        p, res, sigma_yaw = c.payload
+        q, m, k = c.query_place, c.match_place, c.query_keyframe
+        self._decide(p, res, heading_used=True, sigma_yaw_rad=sigma_yaw)
+        self.gate.tie(q, m)
+        self._heading_fix_t_us = max(self._heading_fix_t_us, int(self._kf_t_us[k]))
+        if res.ridge:
+            across_m, _, ridge_yaw = res.axes()
+            self.store.ridge_factor(factors, q, m, res.relative_xyyaw, across_m, ridge_yaw)
+        else:
+            self.store.heading_factor(factors, q, m, float(res.relative_xyyaw[2]))
+
+    def _log_unsupported(self, candidates: list[HeadingCandidate]) -> None:
+        """Log the verdicts of heading candidates that never found support (no factor)."""
+        for c in candidates:
+            if c.payload is None:  # a verified closure: logged when verified
+                continue
+            p, res, sigma_yaw = c.payload
+            reason = f"heading unsupported ({c.support} consistent): {res.reason}"
+            self._decide(p, dataclasses.replace(res, reason=reason), sigma_yaw_rad=sigma_yaw)
 
     def _relative_heading_sigma(self, keyframe: int, match: int, marginal_var_rad2: float) -> float:
         """Sigma (rad) of keyframe ``keyframe``'s heading relative to place ``match``: the two
@@ -437,7 +502,8 @@ class GtsamBackend:
     def finish(self) -> None:
         """Batch Levenberg-Marquardt over the whole graph from the iSAM2 estimate (GNC-TLS with
         odometry as known inliers when ``loop.robust_kernel`` is "gnc_tls"); iSAM2 is
-        re-seeded."""
+        re-seeded. Heading candidates still waiting for support are logged as unsupported."""
+        self._log_unsupported(self.headings.drain())
         self.store.finish()
 
     # -- optional extras -----------------------------------------------------------------------
