@@ -29,7 +29,9 @@ Figures, side by side:
 - per world x pattern (``--world-duration`` seconds of radar + IMU, seed ``--seed``; the
   warehouse both with today's radar / gyro and with ``--realism``'s environment returns and MEMS
   gyro; the room is built around ../shared/data/trajectories/poster_6dof_handheld.csv): median /
-  p10 / min / max detections per scan, share of scans with < 5 detections, median range, RANSAC
+  p10 / min / max detections per scan, share of scans with < 5 detections, the per-scan share
+  of *level* detections (elevation within +-10 degrees of the radar's boresight: objects near the
+  sensor's height rather than the floor or the ceiling; p10 / median / p90), median range, RANSAC
   inlier ratio and Doppler residual, the odometry's end error over its path and its heading error
   after 40 s (or at the end of a shorter flight). ``--worlds-only`` prints just that table (and
   the bag's radar figures); ``--no-worlds`` skips it;
@@ -64,8 +66,25 @@ MOVING_M_S = 0.2
 HEADING_AT_S = 40.0
 
 
+LEVEL_DEG = 10.0  # "level" detections: elevation within +-this of the radar's boresight
+
+
+def level_shares(frames: list[np.ndarray]) -> np.ndarray:
+    """Per scan with detections, the share of its detections within +-:data:`LEVEL_DEG` of the
+    radar's boresight in elevation (radar frame): returns of objects near the sensor's height,
+    not of the floor or the ceiling."""
+    out = []
+    for d in frames:
+        if d.size:
+            r = np.sqrt(d["x_m"] ** 2 + d["y_m"] ** 2 + d["z_m"] ** 2)
+            el_deg = np.degrees(np.arcsin(d["z_m"] / np.maximum(r, 1e-9)))
+            out.append(float(np.mean(np.abs(el_deg) < LEVEL_DEG)))
+    return np.array(out)
+
+
 def radar_figures(frames: list[np.ndarray], radar_to_body: np.ndarray) -> dict:
-    """Detections per scan, median range, RANSAC inlier ratio and residual over frames."""
+    """Detections per scan, the share of level ones, median range, RANSAC inlier ratio and
+    residual over frames."""
     from fusion_slam.config import OdometryConfig
     from fusion_slam.graph.radar_velocity import RadarVelocityEstimator
 
@@ -78,6 +97,7 @@ def radar_figures(frames: list[np.ndarray], radar_to_body: np.ndarray) -> dict:
     fits = [m for m in (est(d) for d in frames) if m is not None]
     # a still sensor sees every Doppler quantised to 0: judge the fit on moving frames only
     fits = [m for m in fits if np.linalg.norm(m.velocity_radar_m_s) > MOVING_M_S]
+    level = level_shares(frames)
     return {
         "frames": int(counts.size),
         "det_min": int(counts.min()),
@@ -86,6 +106,9 @@ def radar_figures(frames: list[np.ndarray], radar_to_body: np.ndarray) -> dict:
         "det_median": float(np.median(counts)),
         "det_max": int(counts.max()),
         "range_median_m": float(np.median(ranges)),
+        "level_share_median": float(np.median(level)),
+        "level_share_p10": float(np.percentile(level, 10)),
+        "level_share_p90": float(np.percentile(level, 90)),
         "fitted_frames": len(fits),
         "inlier_ratio": float(np.mean([m.inlier_ratio for m in fits])),
         "inlier_ratio_median": float(np.median([m.inlier_ratio for m in fits])),
@@ -385,6 +408,7 @@ def print_world_table(rows: list[dict], real_radar: dict | None) -> None:
                 f"{f['det_p10']:.0f}",
                 f"{f['det_min']} / {f['det_max']}",
                 f"{100 * f['det_below_5']:.1f} %",
+                _level(f),
                 f["range_median_m"],
                 f["inlier_ratio"],
                 f["residual_m_s"],
@@ -396,17 +420,23 @@ def print_world_table(rows: list[dict], real_radar: dict | None) -> None:
         f = real_radar
         table.append(
             ["real TI bag", "hand-held loop", f"{f['det_median']:.0f}", f"{f['det_p10']:.0f}",
-             f"{f['det_min']} / {f['det_max']}", f"{100 * f['det_below_5']:.1f} %",
+             f"{f['det_min']} / {f['det_max']}", f"{100 * f['det_below_5']:.1f} %", _level(f),
              f["range_median_m"], f["inlier_ratio"], f["residual_m_s"], "n/a", "~35 (issue 18)"]
         )  # fmt: skip
     dur = rows[0]["duration_s"] if rows else 0.0
     print_table(
         f"Radar per world x pattern (first {dur:.0f} s, seed {rows[0]['seed'] if rows else 0};"
         f" radar-gyro EKF, RANSAC 2D; heading error after {HEADING_AT_S:.0f} s)",
-        ["world", "pattern", "det median", "p10", "min / max", "< 5 det", "range (m)",
-         "inliers", "residual", "end err / path", "heading (deg)"],
+        ["world", "pattern", "det median", "p10", "min / max", "< 5 det",
+         f"level (+-{LEVEL_DEG:g} deg) p10 / median / p90", "range (m)", "inliers", "residual",
+         "end err / path", "heading (deg)"],
         table,
     )  # fmt: skip
+
+
+def _level(fig: dict) -> str:
+    """The per-scan share of level detections: p10 / median / p90."""
+    return " / ".join(f"{fig[f'level_share_{k}']:.2f}" for k in ("p10", "median", "p90"))
 
 
 def _pct(fig: dict | None, key: str) -> str:
