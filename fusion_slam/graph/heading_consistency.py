@@ -35,7 +35,7 @@ leaves the pool unsupported never enters.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import networkx as nx
@@ -49,8 +49,8 @@ class HeadingCandidate:
     """One heading measurement: query keyframe / place, match place, their times (s),
     dead-reckoned headings (rad) and accumulated odometry yaw variances (rad^2), the measured
     relative heading ``dyaw_rad`` (query minus match) and the gyro bias sigma (rad/s) at the
-    query. ``payload`` is the caller's (what it needs to add
-    the factor and log the verdict once the candidate enters)."""
+    query. ``payload`` is the caller's (what it needs to add the factor and log the verdict once
+    the candidate enters); ``support`` counts its consistent partners so far."""
 
     query_keyframe: int
     query_place: int
@@ -65,7 +65,7 @@ class HeadingCandidate:
     bias_sigma_rad_s: float
     payload: Any = None
     entered: bool = False
-    support: int = field(default=0)
+    support: int = 0
 
 
 class HeadingConsistency:
@@ -121,8 +121,8 @@ class HeadingConsistency:
     def add(self, candidate: HeadingCandidate, entered: bool = False) -> list[HeadingCandidate]:
         """Add ``candidate`` (``entered``: it is in the graph already, a verified closure); return
         the candidates that enter the graph now, ``candidate`` itself among them when supported,
-        oldest first. Candidates pushed out of the pool unsupported are returned by
-        :meth:`expired` at the next call."""
+        oldest first. Candidates this pushed out of the pool unsupported are returned by
+        :meth:`expired`."""
         candidate.entered = entered or not self.enabled
         if not self.enabled:
             return [] if entered else [candidate]
