@@ -206,10 +206,19 @@ def require_non_negative(
 
 
 def require_in_range(
-    where: str, name: str, value: float, low: float, high: float, low_open: bool = False
+    where: str,
+    name: str,
+    value: float,
+    low: float,
+    high: float,
+    low_open: bool = False,
+    high_open: bool = False,
 ) -> None:
-    """Raise ConfigError unless ``low <= value <= high`` (``low < value`` when ``low_open``)."""
-    ok = (value > low if low_open else value >= low) and value <= high
+    """Raise ConfigError unless ``low <= value <= high`` (``low < value`` when ``low_open``,
+    ``value < high`` when ``high_open``)."""
+    ok = (value > low if low_open else value >= low) and (
+        value < high if high_open else value <= high
+    )
     if not ok:
-        bracket = "(" if low_open else "["
-        raise ConfigError(f"{where}.{name} must be in {bracket}{low:g}, {high:g}], got {value}")
+        left, right = "(" if low_open else "[", ")" if high_open else "]"
+        raise ConfigError(f"{where}.{name} must be in {left}{low:g}, {high:g}{right}, got {value}")

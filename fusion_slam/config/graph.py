@@ -161,11 +161,15 @@ class HeadingConfig:
             consistency_support=self.consistency_support,
         )
         require_positive("graph.heading", consistency_pool=self.consistency_pool)
-        if not 0.0 < self.consistency_quantile < 1.0:
-            raise ConfigError(
-                f"graph.heading.consistency_quantile must be in (0, 1), "
-                f"got {self.consistency_quantile}"
-            )
+        require_in_range(
+            "graph.heading",
+            "consistency_quantile",
+            self.consistency_quantile,
+            0.0,
+            1.0,
+            low_open=True,
+            high_open=True,
+        )
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fusion_slam.config._base import ConfigError, require_positive
+from fusion_slam.config._base import ConfigError, require_in_range, require_positive
 
 VELOCITY_ESTIMATORS = ("median", "ransac")
 VELOCITY_MODELS = ("world", "body")
@@ -102,11 +102,15 @@ class OdometryConfig:
             static_residual_bias_sigma_rad_s=self.static_residual_bias_sigma_rad_s,
             vertical_speed_sigma_m_s=self.vertical_speed_sigma_m_s,
         )
-        if not 0.0 < self.static_steady_quantile < 1.0:
-            raise ConfigError(
-                "odometry.static_steady_quantile must be in (0, 1), "
-                f"got {self.static_steady_quantile}"
-            )
+        require_in_range(
+            "odometry",
+            "static_steady_quantile",
+            self.static_steady_quantile,
+            0.0,
+            1.0,
+            low_open=True,
+            high_open=True,
+        )
         if not 0.0 <= self.min_inlier_ratio <= 1.0:
             raise ConfigError(
                 f"odometry.min_inlier_ratio must be in [0, 1], got {self.min_inlier_ratio}"
